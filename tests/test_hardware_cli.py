@@ -39,6 +39,25 @@ def test_run_virtual_json(tmp_path, capsys):
     assert len(data["t"]) == 200 and meta["controller_name"] == "4.6"
 
 
+def test_run_virtual_live_rerun(tmp_path, capsys):
+    # the bridge's loop streaming live, the shadow twin re-synced: one row per streamed sample of
+    # the rig, the twin and their residuals, read back from the .rrd (100 rows/s of a 0.5 s run)
+    from rerun.chunk import RrdReader
+
+    log, rrd = tmp_path / "r.csv", tmp_path / "r.rrd"
+    rc = main(["rig", "run", "--board", "virtual", "--duration", "0.5", "--json", "--log", str(log),
+               "--rerun", "save", "--rerun-file", str(rrd), "--rerun-resync", "0.2"])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 0 and out["samples"] == 500
+    rows = {}
+    for ch in RrdReader(str(rrd)).stream().to_chunks():
+        if not ch.is_static:
+            p = str(ch.entity_path).lstrip("/")
+            rows[p] = rows.get(p, 0) + ch.num_rows
+    for p in ("rig/x", "twin/x", "residual/x", "twin/model/ball"):
+        assert rows[p] == 50, p
+
+
 def test_missing_quanser_api_is_exit_2_one_line(capsys):
     uninstall()
     rc = main(["rig", "run", "--board", "q4", "--duration", "0.1", "--no-log"])
@@ -53,6 +72,8 @@ def test_missing_quanser_api_is_exit_2_one_line(capsys):
     ["rig", "run", "--board", "Not A Board"],
     ["rig", "run", "--board", "q4", "--x0", "0.1"],
     ["rig", "run", "--board", "virtual", "--controller", "nope"],
+    ["rig", "run", "--board", "virtual", "--rerun", "--rerun-resync", "-1"],
+    ["rig", "run", "--board", "virtual", "--rerun", "--rerun-rate", "0"],
 ])
 def test_bad_input_is_exit_2_one_line(argv, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)

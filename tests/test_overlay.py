@@ -194,3 +194,46 @@ def test_resynced_shadow_measures_model_error_not_drift(spec, tmp_path):
         rms[resync] = float(np.sqrt(np.mean((data["x"] - tw["x"]) ** 2)))
     assert rms[0.5] < 3e-3                 # a few times the 1 mm sensor noise (rig-facts' assumption)
     assert rms[0.5] < rms[0.0] / 3
+
+
+def test_trailing_state_is_exact_for_a_constant_acceleration():
+    # closed form: x = a + b t + c t^2 has value a + b t1 + c t1^2 and slope b + 2 c t1 at t1;
+    # a straight line fitted over the same window would lag by half of it
+    from ballbeam.twin.shadow import trailing_state
+
+    t = np.arange(101) * 1e-3 + 2.0
+    a, b, c = 0.05, -0.3, 0.8
+    th = 0.01 - 0.2 * t
+    x, th1, xd, thd = trailing_state(t, a + b * t + c * t ** 2, th)
+    t1 = t[-1]
+    assert x == pytest.approx(a + b * t1 + c * t1 ** 2, abs=1e-9)
+    assert xd == pytest.approx(b + 2 * c * t1, abs=1e-7)
+    assert th1 == pytest.approx(0.01 - 0.2 * t1, abs=1e-9) and thd == pytest.approx(-0.2, abs=1e-7)
+    with pytest.raises(ValueError):
+        trailing_state(t[:2], t[:2], t[:2])
+
+
+def test_live_resynced_shadow_measures_model_error_not_drift(spec, tmp_path):
+    # the live worker, fed a virtual-rig log in 100-sample chunks as from the ring: re-synced
+    # every 0.5 s from a causal fit over 0.3 s, its shadow stays within the sensor noise's size of the rig,
+    # as the offline replay's does (test above), and far closer than left alone
+    from ballbeam.hardware.runlog import read_log
+    from ballbeam.twin.rerun_layer import _LiveWorker
+
+    meta, data = read_log(_rig_log(spec, tmp_path / "long.csv", duration_s=6.0))
+    rows = np.column_stack([data["t"], data["x"], data["theta"], data["u"], data["reference"]])
+    rms = {}
+    for resync in (0.0, 0.5):
+        cfg = {"spec": spec, "dt_s": 1e-3, "sink": "save", "save_path": str(tmp_path / f"r{resync}.rrd"),
+               "twins": ("shadow",), "controller": None, "x0_m": None, "theta0_rad": None, "rate_Hz": 50.0,
+               "capacity": 1 << 16, "poll_s": 0.1, "web_port": None, "grpc_port": None, "seed": 0,
+               "resync_s": resync, "rate_window_s": 0.3}
+        w = _LiveWorker(cfg)
+        for i in range(0, rows.shape[0], 100):
+            w.process(rows[i:i + 100])
+        w.close()
+        assert w.steps == rows.shape[0]
+        assert w.resyncs == (len(range(500, rows.shape[0], 500)) if resync else 0)
+        rms[resync] = float(np.sqrt(w.sq[0] / w.nres))
+    assert rms[0.5] < 3e-3                 # a few times the 1 mm sensor noise (rig-facts' assumption)
+    assert rms[0.5] < rms[0.0] / 3

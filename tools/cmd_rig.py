@@ -68,6 +68,10 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
                         "same controller and reference (performance)")
     v.add_argument("--rerun-file", metavar="FILE.rrd", default=None, help="for --rerun save (default: the log's name with .rrd)")
     v.add_argument("--rerun-rate", type=float, default=100.0, help="rows per second streamed (default 100)")
+    v.add_argument("--rerun-resync", type=float, default=0.0, metavar="S",
+                   help="put the shadow twin back on the rig's measured state every S seconds (a fit over the last "
+                        "0.3 s), so its gap is the model's error over that horizon, not the unstable open loop's "
+                        "drift; default 0, never")
     add_spec_arg(r)
     r.set_defaults(_run=run)
 
@@ -134,6 +138,10 @@ def _run(args) -> int:
             raise UserError(f"{name} must be a non-negative number, got {v}")
     if not args.deadline_ms > 0:
         raise UserError("--deadline-ms must be positive")
+    if args.rerun and not (math.isfinite(args.rerun_rate) and args.rerun_rate > 0):
+        raise UserError(f"--rerun-rate must be positive, got {args.rerun_rate}")
+    if args.rerun and not (math.isfinite(args.rerun_resync) and args.rerun_resync >= 0):
+        raise UserError(f"--rerun-resync must be a non-negative time, got {args.rerun_resync}")
     ctrl, desc = controller_from_args(args, spec, dt, vlim)
     board = _open(args, spec, dt, scenario=sc, chain=chain)
     log = None if args.no_log else (args.log or "rig-run.csv")
@@ -147,14 +155,13 @@ def _run(args) -> int:
         from pathlib import Path
 
         from ballbeam.twin.rerun_layer import LiveStreamer
-        if not args.rerun_rate > 0:
-            raise UserError(f"--rerun-rate must be positive, got {args.rerun_rate}")
         twins = {"shadow": ("shadow",), "closed-loop": ("closed-loop",), "both": ("shadow", "closed-loop"),
                  "none": ()}[args.rerun_twin]
         rrd = args.rerun_file or str(Path(log or "rig-run.csv").with_suffix(".rrd"))
         try:
             streamer = LiveStreamer(spec, dt, sink=args.rerun, save_path=rrd, twins=twins,
-                                    controller=copy.deepcopy(ctrl), rate_Hz=args.rerun_rate).start()
+                                    controller=copy.deepcopy(ctrl), rate_Hz=args.rerun_rate,
+                                    resync_s=args.rerun_resync).start()
         except (RuntimeError, ValueError) as exc:
             board.safe_close()
             raise UserError(f"--rerun: {exc}") from None

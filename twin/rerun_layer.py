@@ -417,17 +417,25 @@ class LiveStreamer:
     capacity : int
         Samples the ring holds (a power of two; default 2^16, 65 s at 1 kHz).
     poll_s : float
-        How often the process reads the ring (s).
+        How often the process reads the ring (s): the viewer's refresh. Each read costs the
+        process a dozen Rerun calls whatever the number of rows, so a slower poll is a lighter one.
     web_port, grpc_port : int, optional
         Ports for ``sink="serve"``.
     seed : int
         Noise seed of the closed-loop twin's signal chain.
+    resync_s : float
+        Put the shadow twin back on the rig's measured state every ``resync_s`` s (0: never), so
+        that its gap measures the model's error over that horizon rather than the unstable open
+        loop's drift; the state is a quadratic fit over the last ``rate_window_s`` s of samples
+        (:func:`~ballbeam.twin.shadow.trailing_state`).
+    rate_window_s : float
+        The re-sync's fit window (s).
     """
 
     def __init__(self, spec, dt_s: float, *, sink: str = "save", save_path=None, twins: Sequence[str] = ("shadow",),
                  controller=None, x0_m: float | None = None, theta0_rad: float | None = None,
-                 rate_Hz: float = 100.0, capacity: int = 1 << 16, poll_s: float = 0.05, web_port: int | None = None,
-                 grpc_port: int | None = None, seed: int = 0):
+                 rate_Hz: float = 100.0, capacity: int = 1 << 16, poll_s: float = 0.1, web_port: int | None = None,
+                 grpc_port: int | None = None, seed: int = 0, resync_s: float = 0.0, rate_window_s: float = 0.3):
         if sink not in ("save", "serve", "spawn"):
             raise ValueError(f"unknown Rerun sink {sink!r} (save, serve, spawn)")
         if sink == "save" and save_path is None:
@@ -437,13 +445,18 @@ class LiveStreamer:
                 raise ValueError(f"unknown twin {tw!r} (shadow, closed-loop)")
         if "closed-loop" in twins and controller is None:
             raise ValueError("a closed-loop twin needs a copy of the controller")
+        if not (math.isfinite(resync_s) and resync_s >= 0):
+            raise ValueError(f"resync must be a non-negative time, got {resync_s}")
+        if not (math.isfinite(rate_window_s) and rate_window_s > 0):
+            raise ValueError(f"the re-sync's rate window must be a positive time, got {rate_window_s}")
         if capacity < 1024 or capacity & (capacity - 1):
             raise ValueError("capacity must be a power of two of at least 1024")
         self.config = {"spec": spec, "dt_s": float(dt_s), "sink": sink, "save_path": None if save_path is None else str(save_path),
                        "twins": tuple(twins), "controller": controller,
                        "x0_m": None if x0_m is None else float(x0_m),
                        "theta0_rad": None if theta0_rad is None else float(theta0_rad), "rate_Hz": float(rate_Hz), "capacity": int(capacity),
-                       "poll_s": float(poll_s), "web_port": web_port, "grpc_port": grpc_port, "seed": int(seed)}
+                       "poll_s": float(poll_s), "web_port": web_port, "grpc_port": grpc_port, "seed": int(seed),
+                       "resync_s": float(resync_s), "rate_window_s": float(rate_window_s)}
         self.capacity = int(capacity)
         self._mask = self.capacity - 1
         self._shm = None
@@ -542,8 +555,10 @@ class LiveStreamer:
     def close(self, timeout_s: float = 30.0) -> dict:
         """Let the process log what is left, close its sink and end; returns its statistics.
 
-        ``pushed`` samples, ``dropped`` (the ring overran), ``logged`` rows, ``twin_steps``, and
-        ``rms``: the RMS of the residuals rig minus the first twin over every sample (m, rad, V).
+        ``pushed`` samples, ``dropped`` (the ring overran), ``logged`` rows, ``twin_steps``,
+        ``resyncs`` of the shadow twin, ``rms``: the RMS of the residuals rig minus the first twin
+        over every sample (m, rad, V), and the process's CPU time (all its threads, user and
+        system): ``cpu_s`` in all, ``cpu_run_s`` from when it was ready (s).
         """
         if self._proc is None:
             return self.stats
@@ -604,10 +619,27 @@ class _LiveWorker:
     def __init__(self, config: dict, rec=None):
         from ballbeam.models.model import load_model
 
+        from .shadow import ClosedLoopTwin, ShadowTwin
+
         self.cfg = config
         spec = config["spec"]
-        self.dt = config["dt_s"]
-        self.twins = None               # built at the first sample (its x, theta are the twins' start)
+        self.dt = dt = config["dt_s"]
+        # the twins are built (models compiled, modules imported) before the loop starts, and put
+        # on the rig's state at the first sample (the real ball is placed by hand)
+        self.twins = []
+        for i, kind in enumerate(config["twins"]):
+            src = "twin" if i == 0 else f"twin{i + 1}"
+            if kind == "shadow":
+                tw = ShadowTwin(spec, dt)
+            else:
+                tw = ClosedLoopTwin(spec, config["controller"], dt, seed=config["seed"])
+            self.twins.append((src, kind, tw))
+        self.started = False
+        resync = float(config.get("resync_s") or 0.0)
+        self.resync_every = int(round(resync / dt)) if resync > 0 else 0
+        # the samples the trailing fit of a re-sync looks back over (at least 3)
+        self.window = max(3, int(round(float(config.get("rate_window_s", 0.3)) / dt)) + 1)
+        self.hist = np.empty((0, 3))
         self.sq = np.zeros(3)
         self.nres = 0
         label = {"shadow": "shadow twin", "closed-loop": "closed-loop twin"}.get(
@@ -621,30 +653,46 @@ class _LiveWorker:
         self.k = 0
         self.logged = 0
         self.steps = 0
+        self.resyncs = 0
 
-    def _build_twins(self, first_row) -> None:
-        from .shadow import ClosedLoopTwin, ShadowTwin
-
-        c, spec, dt = self.cfg, self.cfg["spec"], self.dt
+    def _start_twins(self, first_row) -> None:
+        c = self.cfg
         x0 = float(first_row[1]) if c["x0_m"] is None else c["x0_m"]
         th0 = float(first_row[2]) if c["theta0_rad"] is None else c["theta0_rad"]
-        self.twins = []
-        for i, kind in enumerate(c["twins"]):
-            src = "twin" if i == 0 else f"twin{i + 1}"
-            if kind == "shadow":
-                tw = ShadowTwin(spec, dt, x0_m=x0, theta0_rad=th0)
-            else:
-                tw = ClosedLoopTwin(spec, c["controller"], dt, x0_m=x0, theta0_rad=th0, seed=c["seed"])
-            self.twins.append((src, kind, tw))
+        for _, _, tw in self.twins:
+            tw.restart(x0, th0)
+        self.started = True
+
+    def _step_shadow_resynced(self, tw, rows: np.ndarray, k0: int) -> np.ndarray:
+        """The shadow twin over ``rows`` (the first is sample ``k0``), put back on the rig's
+        measured state every ``resync_every`` samples (:func:`~ballbeam.twin.shadow.trailing_state`)."""
+        from .shadow import trailing_state
+
+        n = rows.shape[0]
+        hist = np.concatenate([self.hist, rows[:, :3]])
+        off = hist.shape[0] - n
+        out = np.empty((n, 3))
+        every, w, step = self.resync_every, self.window, tw.step
+        u = rows[:, 3].tolist()
+        for j in range(n):
+            k = k0 + j
+            if k and k % every == 0 and off + j + 1 >= 3:
+                seg = hist[max(0, off + j + 1 - w): off + j + 1]
+                tw.restart(*trailing_state(seg[:, 0], seg[:, 1], seg[:, 2]))
+                self.resyncs += 1
+            out[j] = step(u[j])
+        self.hist = hist[-w:]
+        return out
 
     def process(self, rows: np.ndarray) -> None:
         """Step the twins with every sample of ``rows`` (n x 5), log every ``every``-th."""
         n = rows.shape[0]
         if n == 0:
             return
-        if self.twins is None:
-            self._build_twins(rows[0])
-        keep = ((self.k + np.arange(n)) % self.every) == 0
+        if not self.started:
+            self._start_twins(rows[0])
+        k0 = self.k
+        keep = ((k0 + np.arange(n)) % self.every) == 0
         self.k += n
         kept = rows[keep]
         t = kept[:, 0]
@@ -655,8 +703,11 @@ class _LiveWorker:
             send_signals(rec, "reference", t, {"x": kept[:, 4]})
             send_poses(rec, pose, "rig", t, rig["x"], rig["theta"])
         for i, (src, kind, tw) in enumerate(self.twins):
-            step = tw.step
-            out = np.array([step(v) for v in rows[:, 3 if kind == "shadow" else 4].tolist()])
+            if kind == "shadow" and self.resync_every:
+                out = self._step_shadow_resynced(tw, rows, k0)
+            else:
+                step = tw.step
+                out = np.array([step(v) for v in rows[:, 3 if kind == "shadow" else 4].tolist()])
             self.steps += n
             if i == 0:
                 self.sq += np.sum((rows[:, 1:4] - out) ** 2, axis=0)
@@ -720,6 +771,8 @@ def _worker_main() -> None:
         conn.send({"error": f"{type(exc).__name__}: {exc}"})
         return
     conn.send({"url": worker.url, "pid": os.getpid()})
+    t_ready = os.times()
+    cpu_ready = t_ready.user + t_ready.system
     tail = 0
     dropped = 0
     margin = min(4096, cap // 4)
@@ -747,7 +800,9 @@ def _worker_main() -> None:
     rms = {}
     if worker.nres:
         rms = {s: float(v) for s, v in zip(("x", "theta", "u"), np.sqrt(worker.sq / worker.nres))}
-    conn.send({"dropped": dropped, "logged": worker.logged, "twin_steps": worker.steps, "rms": rms})
+    cpu = os.times()
+    conn.send({"dropped": dropped, "logged": worker.logged, "twin_steps": worker.steps, "resyncs": worker.resyncs,
+               "rms": rms, "cpu_s": cpu.user + cpu.system, "cpu_run_s": cpu.user + cpu.system - cpu_ready})
 
 
 def _lower_priority() -> None:

@@ -25,7 +25,7 @@ import numpy as np
 from .scenario import Reference, Scenario, ScenarioError
 
 __all__ = ["ShadowTwin", "ClosedLoopTwin", "LoggedReference", "shadow_replay", "closed_loop_replay",
-           "controller_from_meta", "log_dt_s", "initial_state"]
+           "controller_from_meta", "log_dt_s", "initial_state", "trailing_state"]
 
 
 class ShadowTwin:
@@ -47,6 +47,10 @@ class ShadowTwin:
 
         self.plant = make_plant(plant, spec, dt_s, Chain())
         self.plant.reset(float(x0_m), float(theta0_rad))
+
+    def restart(self, x_m: float, theta_rad: float, x_dot_m_s: float = 0.0, theta_dot_rad_s: float = 0.0) -> None:
+        """Put the twin on a state: ball position (m) and beam angle (rad), and their rates (m/s, rad/s)."""
+        self.plant.reset(float(x_m), float(theta_rad), float(x_dot_m_s), float(theta_dot_rad_s))
 
     def step(self, u_V: float) -> tuple[float, float, float]:
         """(x m, theta rad, u V) at this sample; then the plant advances one period with ``u_V`` held."""
@@ -95,9 +99,14 @@ class ClosedLoopTwin:
         self._L, self._sup, self._sg = spec.beam.length_m, e.sensor_supply_V, e.sensor_amplifier_gain
         self._amp, self._cpr = e.amplifier_gain, spec.counts_per_rev
         self._to_m, self._to_rad = sensor_volts_to_position_m, counts_to_angle_rad
-        controller.reset()
-        self.plant.reset(float(x0_m), float(theta0_rad))
-        self.sc.reset(float(x0_m), float(theta0_rad))
+        self.restart(x0_m, theta0_rad)
+
+    def restart(self, x_m: float, theta_rad: float) -> None:
+        """Start over from rest at ball position ``x_m`` (m) and beam angle ``theta_rad`` (rad):
+        the controller reset, the signal chain's noise from its first sample."""
+        self.ctrl.reset()
+        self.plant.reset(float(x_m), float(theta_rad))
+        self.sc.reset(float(x_m), float(theta_rad))
 
     def step(self, reference_m: float, excitation_V: float = 0.0) -> tuple[float, float, float]:
         """(true x m, true theta rad, motor V) of this sample; then the plant advances one period."""
@@ -134,6 +143,32 @@ class LoggedReference(Reference):
     def extremes(self):
         v = np.asarray(self.values_m, dtype=float)
         return float(v.min()), float(v.max())
+
+
+def trailing_state(t_s, x_m, theta_rad) -> tuple[float, float, float, float]:
+    """The state at the last of a run of measured samples, from them and the ones before only.
+
+    A quadratic least-squares fit to each signal over the samples given (a causal window: the
+    live shadow twin cannot look ahead), evaluated at the last sample: its value and its slope.
+    The fit's slope at the window's end has no lag for a constant acceleration, which a straight
+    line fitted over the window would (half the window).
+
+    Parameters
+    ----------
+    t_s, x_m, theta_rad : array
+        Sample times (s), ball positions (m) and beam angles (rad); at least 3 samples.
+
+    Returns
+    -------
+    x_m, theta_rad, x_dot_m_s, theta_dot_rad_s : float
+    """
+    t = np.asarray(t_s, dtype=float)
+    if t.size < 3:
+        raise ValueError("a quadratic fit needs at least 3 samples")
+    tt = t - t[-1]
+    cx = np.polynomial.polynomial.polyfit(tt, np.asarray(x_m, dtype=float), 2)
+    ct = np.polynomial.polynomial.polyfit(tt, np.asarray(theta_rad, dtype=float), 2)
+    return float(cx[0]), float(ct[0]), float(cx[1]), float(ct[1])
 
 
 def log_dt_s(meta: Mapping, data: Mapping[str, np.ndarray]) -> float:
