@@ -8,10 +8,25 @@ per second to an .rrd) receiving every sample. The pairs alternate (``--repeat``
 order flipped every pair) and the loop's timing figures of each run are printed, with the
 ratio streamed / plain of their medians. Target (issue 7): within 10 %.
 
+A shared host moves these figures by more than 10 % from one plain run to the next (the
+computation's median by up to 1.9x on the 2-core development VM), so one pair proves nothing:
+run several (``--repeat``). Printed beside the ratios: the median of the ratios within each
+pair (neighbouring runs share the host's mood), the plain runs' own spread (max / min: the
+noise floor), and the streaming process's CPU share (its CPU time, all threads, over the run's
+wall time) - the load the stream adds to the machine, whatever the host does.
+
 The loop hands each sample to the streamer through ``run_loop(on_sample=streamer.push)``, the
 hook that ``ballbeam rig run --rerun`` uses.
 
+``--interleave S`` measures the same thing inside one run, where the host's slow drifts cancel:
+a gate process pauses the streaming process (SIGSTOP) in every other block of S seconds of
+samples and lets it go on (SIGCONT) in the others, and the loop's per-sample lateness and
+computation are compared between the two kinds of block (leaving out 0.2 s after each switch).
+A paused stream holds its samples in the ring, so a running block also does the paused one's
+backlog: the comparison is pessimistic for streaming.
+
     python benchmarks/bench_rerun_live.py [--duration 60] [--repeat 1] [--twins shadow] [--json]
+    python benchmarks/bench_rerun_live.py --interleave 2 [--duration 60]
 """
 
 from __future__ import annotations
@@ -27,7 +42,13 @@ FIGURES = ("period_mean_us", "period_jitter_p99_us", "lateness_p99_us", "computa
            "cycle_p99_us", "overruns")
 
 
-def _one(spec, d, comp, dt, sc, streamer_cfg, out_dir: Path, tag: str) -> dict:
+def _others(cpu):
+    """All the CPUs but ``cpu`` (None: no pinning)."""
+    import os
+    return None if cpu is None else sorted(set(os.sched_getaffinity(0)) - {cpu})
+
+
+def _one(spec, d, comp, dt, sc, streamer_cfg, out_dir: Path, tag: str, cpu=None) -> dict:
     from ballbeam.control.runtime import make_controller
     from ballbeam.hardware.loop import run_scenario
     from ballbeam.hardware.virtual import VirtualBoard
@@ -36,13 +57,13 @@ def _one(spec, d, comp, dt, sc, streamer_cfg, out_dir: Path, tag: str) -> dict:
     ctrl = make_controller(d, dt, spec.motor_voltage_limit_V, deadzone=comp)
     board = VirtualBoard(spec, dt, plant="twin", x0_m=sc.x0_m)
     kw = dict(realtime=True, deadline_s=1.0, handle_signals=False, log_path=out_dir / f"{tag}.csv",
-              meta={"controller_name": "4.6"})
+              meta={"controller_name": "4.6"}, cpu=cpu)
     streamer = None
     hook = "none"
     if streamer_cfg is not None:
         streamer = LiveStreamer(spec, dt, sink="save", save_path=out_dir / f"{tag}.rrd", x0_m=sc.x0_m,
                                 controller=make_controller(d, dt, spec.motor_voltage_limit_V, deadzone=comp),
-                                **streamer_cfg).start()
+                                cpus=_others(cpu), **streamer_cfg).start()
         kw["on_sample"] = streamer.push
         hook = "on_sample"
     t0 = time.perf_counter()
@@ -51,7 +72,92 @@ def _one(spec, d, comp, dt, sc, streamer_cfg, out_dir: Path, tag: str) -> dict:
     out = {k: res.timing()[k] for k in FIGURES}
     out.update({"samples": res.samples, "stop": res.stop_reason, "wall_s": wall, "hook": hook})
     if streamer is not None:
-        out["streamer"] = streamer.close()
+        st = streamer.close()
+        out["streamer"] = {k: st.get(k) for k in ("pushed", "dropped", "logged", "twin_steps", "resyncs")}
+        out["streamer_cpu_pct"] = 100.0 * st.get("cpu_run_s", float("nan")) / wall
+    return out
+
+
+_GATE = r"""
+import os, signal, sys, time
+from multiprocessing import resource_tracker, shared_memory
+os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+name, pid, per_block = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+if sys.argv[4]:
+    os.sched_setaffinity(0, {int(c) for c in sys.argv[4].split(",")})
+shm = shared_memory.SharedMemory(name=name)
+try:
+    resource_tracker.unregister(shm._name, "shared_memory")
+except Exception:
+    pass
+head = shm.buf[:64].cast("q")
+paused = False
+try:
+    while head[1] == 0 and os.getppid() != 1:
+        want = (int(head[0]) // per_block) % 2 == 1
+        if want != paused:
+            os.kill(pid, signal.SIGSTOP if want else signal.SIGCONT)
+            paused = want
+        time.sleep(0.002)
+finally:
+    os.kill(pid, signal.SIGCONT)
+    head.release()
+    shm.close()
+"""
+
+
+def _interleaved(spec, d, comp, dt, sc, streamer_cfg, out_dir: Path, block_s: float, cpu=None) -> dict:
+    """One streamed run with the stream paused in every other block of ``block_s`` s."""
+    import subprocess
+    import sys
+
+    import numpy as np
+
+    from ballbeam.control.runtime import make_controller
+    from ballbeam.hardware.loop import run_scenario
+    from ballbeam.hardware.virtual import VirtualBoard
+    from ballbeam.twin.rerun_layer import LiveStreamer
+
+    per_block = int(round(block_s / dt))
+    ctrl = make_controller(d, dt, spec.motor_voltage_limit_V, deadzone=comp)
+    board = VirtualBoard(spec, dt, plant="twin", x0_m=sc.x0_m)
+    streamer = LiveStreamer(spec, dt, sink="save", save_path=out_dir / "interleaved.rrd", x0_m=sc.x0_m,
+                            controller=make_controller(d, dt, spec.motor_voltage_limit_V, deadzone=comp),
+                            cpus=_others(cpu), **streamer_cfg).start()
+    others = _others(cpu)
+    gate = subprocess.Popen([sys.executable, "-I", "-c", _GATE, streamer._shm.name, str(streamer._proc.pid),
+                             str(per_block), ",".join(map(str, others)) if others else ""])
+    try:
+        res = run_scenario(board, ctrl, spec, sc, realtime=True, deadline_s=1.0, handle_signals=False,
+                           log_path=out_dir / "interleaved.csv", meta={"controller_name": "4.6"},
+                           on_sample=streamer.push, cpu=cpu)
+    finally:
+        import signal
+        streamer._head[1] = 1                      # the gate's cue to let go
+        gate.wait(timeout=10)
+        import os
+        os.kill(streamer._proc.pid, signal.SIGCONT)
+        st = streamer.close()
+    k = np.arange(res.samples)
+    block = k // per_block
+    settled = (k % per_block) >= int(round(0.2 / dt))
+    comp_us, late_us = res.data["computation_us"], res.data["late_us"]
+    out = {"samples": res.samples, "block_s": block_s, "blocks": int(block[-1]) + 1, "stop": res.stop_reason,
+           "streamer": {kk: st.get(kk) for kk in ("pushed", "dropped", "logged", "twin_steps")}}
+    per = {}
+    for name, sel in (("running", block % 2 == 0), ("paused", block % 2 == 1)):
+        m = sel & settled
+        blocks = sorted(set(block[m].tolist()))
+        per[name] = {"computation_p50_us": float(np.percentile(comp_us[m], 50)),
+                     "computation_p99_us": float(np.percentile(comp_us[m], 99)),
+                     "lateness_p99_us": float(np.percentile(late_us[m], 99)),
+                     "block_p50s": [float(np.median(comp_us[m & (block == b)])) for b in blocks]}
+    out.update(per)
+    # each running block against the mean of the paused blocks either side of it
+    p50 = {b: float(np.median(comp_us[settled & (block == b)])) for b in range(out["blocks"])}
+    pairs = [p50[b] / (0.5 * (p50[b - 1] + p50[b + 1])) for b in range(2, out["blocks"] - 1, 2)]
+    out["block_ratio_median"] = float(np.median(pairs)) if pairs else float("nan")
+    out["block_ratio_iqr"] = [float(np.percentile(pairs, 25)), float(np.percentile(pairs, 75))] if pairs else []
     return out
 
 
@@ -61,6 +167,12 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=1, help="pairs of runs (plain, streamed), order flipped each pair")
     ap.add_argument("--twins", default="shadow", help="comma list: shadow, closed-loop, or none")
     ap.add_argument("--rate", type=float, default=100.0, help="rows per second streamed")
+    ap.add_argument("--cpu", type=int, default=None,
+                    help="pin the loop to this CPU and the streaming process (and the gate) to the others")
+    ap.add_argument("--poll", type=float, default=0.2, help="how often the streaming process reads the ring (s)")
+    ap.add_argument("--resync", type=float, default=0.0, help="shadow twin re-sync period (s; 0: never)")
+    ap.add_argument("--interleave", type=float, default=0.0, metavar="S",
+                    help="one run, the stream paused in every other block of S s (see above)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
 
@@ -75,29 +187,58 @@ def main(argv=None) -> int:
     comp = DeadZoneCompensator(polarity=spec.motor_friction.polarity)
     sc = Scenario(duration_s=args.duration, reference=Reference(amplitude=0.15))
     twins = () if args.twins == "none" else tuple(s.strip() for s in args.twins.split(","))
-    cfg = {"twins": twins, "rate_Hz": args.rate}
+    cfg = {"twins": twins, "rate_Hz": args.rate, "resync_s": args.resync, "poll_s": args.poll}
+    if args.interleave > 0:
+        with tempfile.TemporaryDirectory() as tmp:
+            r = _interleaved(spec, d, comp, dt, sc, cfg, Path(tmp), args.interleave, args.cpu)
+        if args.json:
+            print(json.dumps(r, default=str))
+            return 0
+        print(f"one {args.duration:g} s run, {r['blocks']} blocks of {args.interleave:g} s, stream running in the "
+              f"even ones; stop {r['stop']}; streamer {r['streamer']}")
+        print(f"{'figure':22s} {'running':>9s} {'paused':>9s} {'ratio':>7s}")
+        for kk in ("computation_p50_us", "computation_p99_us", "lateness_p99_us"):
+            a, b = r["running"][kk], r["paused"][kk]
+            print(f"{kk:22s} {a:9.1f} {b:9.1f} {a / b if b else float('nan'):7.3f}")
+        if r["block_ratio_iqr"]:
+            print(f"computation p50, each running block / its paused neighbours: median "
+                  f"{r['block_ratio_median']:.3f}, quartiles {r['block_ratio_iqr'][0]:.3f}-{r['block_ratio_iqr'][1]:.3f}")
+        return 0
     runs = {"plain": [], "streamed": []}
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(args.repeat):
             order = ("plain", "streamed") if i % 2 == 0 else ("streamed", "plain")
             for kind in order:
-                r = _one(spec, d, comp, dt, sc, cfg if kind == "streamed" else None, Path(tmp), f"{kind}{i}")
+                r = _one(spec, d, comp, dt, sc, cfg if kind == "streamed" else None, Path(tmp), f"{kind}{i}",
+                       args.cpu)
                 runs[kind].append(r)
                 if not args.json:
                     figs = "  ".join(f"{k}={r[k]:.1f}" if isinstance(r[k], float) else f"{k}={r[k]}" for k in FIGURES)
-                    extra = f"  streamer={r['streamer']}" if "streamer" in r else ""
+                    extra = (f"  streamer={r['streamer']} cpu={r['streamer_cpu_pct']:.1f}%" if "streamer" in r
+                             else "")
                     print(f"{kind:9s} run {i}: {r['samples']} samples, stop {r['stop']}, {figs}  hook={r['hook']}{extra}",
                           flush=True)
     med = {kind: {k: statistics.median(float(r[k]) for r in rs) for k in FIGURES} for kind, rs in runs.items()}
-    ratio = {k: (med["streamed"][k] / med["plain"][k] if med["plain"][k] else float("nan")) for k in FIGURES}
+    def _ratio(a, b):
+        return a / b if b else float("nan")
+
+    ratio = {k: _ratio(med["streamed"][k], med["plain"][k]) for k in FIGURES}
+    pair = {k: statistics.median(_ratio(float(s[k]), float(p[k])) for s, p in zip(runs["streamed"], runs["plain"]))
+            for k in FIGURES}
+    spread = {k: _ratio(max(float(r[k]) for r in runs["plain"]), min(float(r[k]) for r in runs["plain"]))
+              for k in FIGURES}
+    cpu = statistics.median(r["streamer_cpu_pct"] for r in runs["streamed"])
     summary = {"duration_s": args.duration, "repeat": args.repeat, "twins": list(twins), "rate_Hz": args.rate,
-               "median": med, "ratio_streamed_over_plain": ratio, "runs": runs}
+               "resync_s": args.resync, "median": med, "ratio_streamed_over_plain": ratio,
+               "median_pair_ratio": pair, "plain_spread": spread, "streamer_cpu_pct": cpu, "runs": runs}
     if args.json:
         print(json.dumps(summary, default=str))
     else:
-        print(f"{'figure':24s} {'plain':>10s} {'streamed':>10s} {'ratio':>7s}")
+        print(f"{'figure':24s} {'plain':>10s} {'streamed':>10s} {'ratio':>7s} {'pair ratio':>10s} {'plain max/min':>13s}")
         for k in FIGURES:
-            print(f"{k:24s} {med['plain'][k]:10.1f} {med['streamed'][k]:10.1f} {ratio[k]:7.3f}")
+            print(f"{k:24s} {med['plain'][k]:10.1f} {med['streamed'][k]:10.1f} {ratio[k]:7.3f} {pair[k]:10.3f} "
+                  f"{spread[k]:13.2f}")
+        print(f"streaming process CPU: {cpu:.1f} % of one core (median over the streamed runs)")
     return 0
 
 

@@ -264,6 +264,32 @@ def _raise_priority() -> str:
     return "normal"
 
 
+def _check_cpu(cpu) -> None:
+    """A CPU the process may run on, or ValueError."""
+    import os
+    if not hasattr(os, "sched_setaffinity"):
+        raise ValueError("pinning the loop to a CPU needs Linux (os.sched_setaffinity)")
+    allowed = os.sched_getaffinity(0)
+    if not isinstance(cpu, int) or isinstance(cpu, bool) or cpu not in allowed:
+        raise ValueError(f"CPU {cpu!r} is not one this process may run on ({', '.join(map(str, sorted(allowed)))})")
+
+
+def _pin(cpu: int) -> set[int]:
+    """Pin the calling thread to ``cpu``; returns the CPUs it had."""
+    import os
+    was = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {cpu})
+    return was
+
+
+def _unpin(cpus: set[int]) -> None:
+    import os
+    try:
+        os.sched_setaffinity(0, cpus)
+    except OSError:
+        pass
+
+
 class _WindowsTimer:
     """1 ms timer resolution on Windows while the loop runs (no-op elsewhere)."""
 
@@ -300,7 +326,8 @@ def run_loop(board: Board, controller, spec, *, reference_m: Sequence[float], ex
              clock: Callable[[], float] = time.perf_counter, sleep: Callable[[float], None] = time.sleep,
              handle_signals: bool = True, priority: bool = False, encoder_sign: int = 1,
              safety: SafetyLayer | None = None,
-             on_sample: Callable[[float, float, float, float, float], None] | None = None) -> LoopResult:
+             on_sample: Callable[[float, float, float, float, float], None] | None = None,
+             cpu: int | None = None) -> LoopResult:
     """Run ``controller`` on ``board`` for ``len(reference_m)`` periods.
 
     Parameters
@@ -351,6 +378,11 @@ def run_loop(board: Board, controller, spec, *, reference_m: Sequence[float], ex
         sample is written and logged; it must not block (e.g.
         :meth:`ballbeam.twin.rerun_layer.LiveStreamer.push`). If it raises it is dropped: a
         viewer never stops the rig.
+    cpu : int, optional
+        Pin the loop's thread to this CPU for the run (Linux; restored afterwards, recorded in
+        the log), so the scheduler neither moves it nor puts other work on its core's run queue:
+        start helpers such as a :class:`~ballbeam.twin.rerun_layer.LiveStreamer` on the
+        other CPUs. Default: not pinned.
 
     Returns
     -------
@@ -376,6 +408,10 @@ def run_loop(board: Board, controller, spec, *, reference_m: Sequence[float], ex
     if not (deadline_s > 0 and math.isfinite(deadline_s)):
         raise ValueError(f"deadline_s must be positive, got {deadline_s!r}")
     spin = float(spin_s) if spin_s is not None else math.inf   # busy-wait: see the spin_s docstring
+    if cpu is not None:
+        _check_cpu(cpu)
+        meta = {**(meta or {}), "cpu": int(cpu)}
+    affinity_was = None
     cal = calib.calibration_from_spec(spec, encoder_sign=encoder_sign)
     sl = safety if safety is not None else SafetyLayer(spec, dt, ramp_s=ramp_s, dry_run=dry_run, low_pass=low_pass)
     lim = spec.limits
@@ -408,6 +444,8 @@ def run_loop(board: Board, controller, spec, *, reference_m: Sequence[float], ex
         try:
             # --- start: 0 V, encoder zeroed with the beam level, controller reset -------------
             sl.stop(board)
+            if cpu is not None:
+                affinity_was = _pin(int(cpu))
             board.zero_encoder()
             controller.reset()
             sl.reset()
@@ -529,6 +567,8 @@ def run_loop(board: Board, controller, spec, *, reference_m: Sequence[float], ex
                 _restore_handlers(prev_handlers)
                 if gc_was:
                     gc.enable()
+                if affinity_was is not None:
+                    _unpin(affinity_was)
         if samples and stop_reason not in ("completed",) and c_fl[samples - 1] & FLAG_STOPPED == 0:
             c_fl[samples - 1] |= FLAG_STOPPED
     wall = time.perf_counter() - t_wall0

@@ -74,6 +74,7 @@ def test_missing_quanser_api_is_exit_2_one_line(capsys):
     ["rig", "run", "--board", "virtual", "--controller", "nope"],
     ["rig", "run", "--board", "virtual", "--rerun", "--rerun-resync", "-1"],
     ["rig", "run", "--board", "virtual", "--rerun", "--rerun-rate", "0"],
+    ["rig", "run", "--board", "virtual", "--cpu", "100000"],
 ])
 def test_bad_input_is_exit_2_one_line(argv, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)

@@ -54,6 +54,8 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
     s.add_argument("--watchdog-ms", type=float, default=100.0,
                    help="board watchdog timeout where the board has one; 0: off (default 100 ms)")
     s.add_argument("--priority", action="store_true", help="ask the OS for a real-time priority (best effort)")
+    s.add_argument("--cpu", type=int, default=None, metavar="N",
+                   help="pin the loop to CPU N (Linux) and a --rerun stream to the others; default not pinned")
     s.add_argument("--encoder-sign", type=int, choices=[-1, 1], default=1,
                    help="+1 if the encoder counts up as the beam tilts positive (default)")
     r.add_argument("--log", metavar="FILE", help="run log CSV (default rig-run.csv in the current folder)")
@@ -142,6 +144,14 @@ def _run(args) -> int:
         raise UserError(f"--rerun-rate must be positive, got {args.rerun_rate}")
     if args.rerun and not (math.isfinite(args.rerun_resync) and args.rerun_resync >= 0):
         raise UserError(f"--rerun-resync must be a non-negative time, got {args.rerun_resync}")
+    others = None
+    if args.cpu is not None:
+        import os
+        allowed = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else set()
+        if args.cpu not in allowed:
+            raise UserError(f"--cpu {args.cpu}: not a CPU this process may run on "
+                            f"({', '.join(map(str, sorted(allowed))) or 'no CPU affinity on this OS'})")
+        others = sorted(allowed - {args.cpu}) or None
     ctrl, desc = controller_from_args(args, spec, dt, vlim)
     board = _open(args, spec, dt, scenario=sc, chain=chain)
     log = None if args.no_log else (args.log or "rig-run.csv")
@@ -161,7 +171,7 @@ def _run(args) -> int:
         try:
             streamer = LiveStreamer(spec, dt, sink=args.rerun, save_path=rrd, twins=twins,
                                     controller=copy.deepcopy(ctrl), rate_Hz=args.rerun_rate,
-                                    resync_s=args.rerun_resync).start()
+                                    resync_s=args.rerun_resync, cpus=others).start()
         except (RuntimeError, ValueError) as exc:
             board.safe_close()
             raise UserError(f"--rerun: {exc}") from None
@@ -171,7 +181,8 @@ def _run(args) -> int:
         res = run_scenario(board, ctrl, spec, sc, dt_s=dt, log_path=log, meta=meta, dry_run=args.dry_run,
                            ramp_s=args.ramp, deadline_s=args.deadline_ms / 1e3,
                            watchdog_timeout_s=args.watchdog_ms / 1e3, priority=args.priority,
-                           encoder_sign=args.encoder_sign, on_sample=None if streamer is None else streamer.push)
+                           encoder_sign=args.encoder_sign, on_sample=None if streamer is None else streamer.push,
+                           cpu=args.cpu)
     finally:
         if streamer is not None:
             if args.rerun == "serve":

@@ -418,7 +418,10 @@ class LiveStreamer:
         Samples the ring holds (a power of two; default 2^16, 65 s at 1 kHz).
     poll_s : float
         How often the process reads the ring (s): the viewer's refresh. Each read costs the
-        process a dozen Rerun calls whatever the number of rows, so a slower poll is a lighter one.
+        process a dozen Rerun calls whatever the number of rows, and each burst of twin steps
+        slows the loop's own computation on a shared core for a while after it (about 3 % of
+        its median at ten 1 ms MuJoCo bursts a second on the development VM, a pure Python burst
+        of the same length not measurably): fewer, longer reads disturb the loop less.
     web_port, grpc_port : int, optional
         Ports for ``sink="serve"``.
     seed : int
@@ -430,12 +433,17 @@ class LiveStreamer:
         (:func:`~ballbeam.twin.shadow.trailing_state`).
     rate_window_s : float
         The re-sync's fit window (s).
+    cpus : iterable of int, optional
+        The CPUs the streaming process (all its threads) may run on, e.g. all but the one the
+        loop is pinned to (``run_loop(cpu=...)``). Default: those the caller may not run on when
+        it is pinned itself, else any.
     """
 
     def __init__(self, spec, dt_s: float, *, sink: str = "save", save_path=None, twins: Sequence[str] = ("shadow",),
                  controller=None, x0_m: float | None = None, theta0_rad: float | None = None,
-                 rate_Hz: float = 100.0, capacity: int = 1 << 16, poll_s: float = 0.1, web_port: int | None = None,
-                 grpc_port: int | None = None, seed: int = 0, resync_s: float = 0.0, rate_window_s: float = 0.3):
+                 rate_Hz: float = 100.0, capacity: int = 1 << 16, poll_s: float = 0.2, web_port: int | None = None,
+                 grpc_port: int | None = None, seed: int = 0, resync_s: float = 0.0, rate_window_s: float = 0.3,
+                 cpus: Iterable[int] | None = None):
         if sink not in ("save", "serve", "spawn"):
             raise ValueError(f"unknown Rerun sink {sink!r} (save, serve, spawn)")
         if sink == "save" and save_path is None:
@@ -457,6 +465,9 @@ class LiveStreamer:
                        "theta0_rad": None if theta0_rad is None else float(theta0_rad), "rate_Hz": float(rate_Hz), "capacity": int(capacity),
                        "poll_s": float(poll_s), "web_port": web_port, "grpc_port": grpc_port, "seed": int(seed),
                        "resync_s": float(resync_s), "rate_window_s": float(rate_window_s)}
+        self.cpus = None if cpus is None else {int(c) for c in cpus}
+        if self.cpus is not None and not self.cpus:
+            raise ValueError("cpus: at least one CPU")
         self.capacity = int(capacity)
         self._mask = self.capacity - 1
         self._shm = None
@@ -476,6 +487,7 @@ class LiveStreamer:
         RuntimeError
             If the process fails to start (its error message is passed on).
         """
+        import os
         import pickle
         import queue
         import subprocess
@@ -492,9 +504,13 @@ class LiveStreamer:
         # a fresh interpreter (-I: the current folder is not on sys.path, so a checkout's control/
         # cannot shadow python-control), not multiprocessing's spawn: that re-runs the caller's
         # __main__, which breaks scripts without a main guard and code run from stdin
+        env = dict(os.environ)
+        cpus = self.cpus if self.cpus is not None else _cpus_beside_caller()
+        if cpus:
+            env["BALLBEAM_STREAM_CPUS"] = ",".join(str(c) for c in sorted(cpus))
         self._proc = subprocess.Popen(
             [sys.executable, "-I", "-c", "from ballbeam.twin.rerun_layer import _worker_main; _worker_main()"],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
         self._msgs: queue.Queue = queue.Queue()
 
         def reader(fh, q):
@@ -755,6 +771,12 @@ def _worker_main() -> None:
     except (ValueError, OSError):
         pass
     _lower_priority()                                     # before Rerun starts its threads: they inherit it
+    cpus = os.environ.get("BALLBEAM_STREAM_CPUS")
+    if cpus:                                              # off the pinned loop's core (threads inherit it)
+        try:
+            os.sched_setaffinity(0, {int(c) for c in cpus.split(",")})
+        except (AttributeError, OSError, ValueError):
+            pass
     ppid = os.getppid()
     try:
         shm_name, config = pickle.load(sys.stdin.buffer)
@@ -803,6 +825,19 @@ def _worker_main() -> None:
     cpu = os.times()
     conn.send({"dropped": dropped, "logged": worker.logged, "twin_steps": worker.steps, "resyncs": worker.resyncs,
                "rms": rms, "cpu_s": cpu.user + cpu.system, "cpu_run_s": cpu.user + cpu.system - cpu_ready})
+
+
+def _cpus_beside_caller() -> set[int]:
+    """The CPUs the caller may not run on, when it is pinned to some (e.g. the 1 kHz loop on its
+    own core): the streaming process goes there, off the loop's core. Empty when the caller may
+    run anywhere (or the platform cannot say)."""
+    import os
+    try:
+        mine = os.sched_getaffinity(0)
+        every = set(range(os.cpu_count() or 0))
+    except (AttributeError, OSError):
+        return set()
+    return every - mine if mine < every else set()
 
 
 def _lower_priority() -> None:
