@@ -1,6 +1,7 @@
 """'ballbeam overlay' and the Rerun layer: the .rrd read back holds both sources of every signal, one row
 per logged sample, the ghost's transforms; the live streamer; the shadow and closed-loop twins."""
 
+import os
 from collections import defaultdict
 
 import numpy as np
@@ -237,3 +238,20 @@ def test_live_resynced_shadow_measures_model_error_not_drift(spec, tmp_path):
         rms[resync] = float(np.sqrt(w.sq[0] / w.nres))
     assert rms[0.5] < 3e-3                 # a few times the 1 mm sensor noise (rig-facts' assumption)
     assert rms[0.5] < rms[0.0] / 3
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_getaffinity"), reason="CPU affinity needs Linux")
+def test_live_streamer_runs_on_the_cpus_given(spec, tmp_path):
+    # the stream's process keeps off the loop's CPU: every thread, those numpy's import started
+    # before the pinning and Rerun's after it
+    from ballbeam.twin.rerun_layer import LiveStreamer
+
+    cpu = min(os.sched_getaffinity(0))
+    with LiveStreamer(spec, 1e-3, sink="save", save_path=tmp_path / "c.rrd", twins=(), cpus=[cpu]) as s:
+        pid = s._proc.pid
+        threads = os.listdir(f"/proc/{pid}/task")
+        assert len(threads) > 1 and all(os.sched_getaffinity(int(t)) == {cpu} for t in threads)
+        # and every thread at the lowest priority, so that a busy machine gives the loop the CPU
+        assert all(os.sched_getscheduler(int(t)) == os.SCHED_IDLE for t in threads)
+    with pytest.raises(ValueError, match="CPU"):
+        LiveStreamer(spec, 1e-3, sink="save", save_path=tmp_path / "d.rrd", cpus=[])

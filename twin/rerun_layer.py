@@ -435,8 +435,7 @@ class LiveStreamer:
         The re-sync's fit window (s).
     cpus : iterable of int, optional
         The CPUs the streaming process (all its threads) may run on, e.g. all but the one the
-        loop is pinned to (``run_loop(cpu=...)``). Default: those the caller may not run on when
-        it is pinned itself, else any.
+        loop is pinned to (``run_loop(cpu=...)``). Default: the caller's.
     """
 
     def __init__(self, spec, dt_s: float, *, sink: str = "save", save_path=None, twins: Sequence[str] = ("shadow",),
@@ -505,9 +504,8 @@ class LiveStreamer:
         # cannot shadow python-control), not multiprocessing's spawn: that re-runs the caller's
         # __main__, which breaks scripts without a main guard and code run from stdin
         env = dict(os.environ)
-        cpus = self.cpus if self.cpus is not None else _cpus_beside_caller()
-        if cpus:
-            env["BALLBEAM_STREAM_CPUS"] = ",".join(str(c) for c in sorted(cpus))
+        if self.cpus:
+            env["BALLBEAM_STREAM_CPUS"] = ",".join(str(c) for c in sorted(self.cpus))
         self._proc = subprocess.Popen(
             [sys.executable, "-I", "-c", "from ballbeam.twin.rerun_layer import _worker_main; _worker_main()"],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
@@ -774,7 +772,8 @@ def _worker_main() -> None:
     cpus = os.environ.get("BALLBEAM_STREAM_CPUS")
     if cpus:                                              # off the pinned loop's core (threads inherit it)
         try:
-            os.sched_setaffinity(0, {int(c) for c in cpus.split(",")})
+            for tid in _threads():
+                os.sched_setaffinity(tid, {int(c) for c in cpus.split(",")})
         except (AttributeError, OSError, ValueError):
             pass
     ppid = os.getppid()
@@ -827,17 +826,13 @@ def _worker_main() -> None:
                "rms": rms, "cpu_s": cpu.user + cpu.system, "cpu_run_s": cpu.user + cpu.system - cpu_ready})
 
 
-def _cpus_beside_caller() -> set[int]:
-    """The CPUs the caller may not run on, when it is pinned to some (e.g. the 1 kHz loop on its
-    own core): the streaming process goes there, off the loop's core. Empty when the caller may
-    run anywhere (or the platform cannot say)."""
+def _threads() -> list[int]:
+    """This process's threads (Linux: /proc/self/task), else just the calling one (0)."""
     import os
     try:
-        mine = os.sched_getaffinity(0)
-        every = set(range(os.cpu_count() or 0))
-    except (AttributeError, OSError):
-        return set()
-    return every - mine if mine < every else set()
+        return [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        return [0]
 
 
 def _lower_priority() -> None:
@@ -853,7 +848,8 @@ def _lower_priority() -> None:
             return
         if hasattr(os, "SCHED_IDLE"):
             try:
-                os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+                for tid in _threads():     # the ones numpy's import started too; later ones inherit it
+                    os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
                 return
             except OSError:
                 pass
