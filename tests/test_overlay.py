@@ -255,3 +255,45 @@ def test_live_streamer_runs_on_the_cpus_given(spec, tmp_path):
         assert all(os.sched_getscheduler(int(t)) == os.SCHED_IDLE for t in threads)
     with pytest.raises(ValueError, match="CPU"):
         LiveStreamer(spec, 1e-3, sink="save", save_path=tmp_path / "d.rrd", cpus=[])
+
+
+def test_live_worker_steps_the_same_however_its_stepping_is_cut(spec, tmp_path):
+    # the stream steps its twins only in the loop's idle time, so a chunk is stepped in pieces cut
+    # wherever the window closes; the twins' outputs, the residual sums and the logged rows must
+    # not depend on where (one pass over the run is the reference)
+    from ballbeam.control.presets import PRESETS, design
+    from ballbeam.control.runtime import make_controller
+    from ballbeam.hardware.runlog import read_log
+    from ballbeam.twin.rerun_layer import _LiveWorker
+
+    meta, data = read_log(_rig_log(spec, tmp_path / "cut.csv", duration_s=1.2))
+    rows = np.column_stack([data["t"], data["x"], data["theta"], data["u"], data["reference"]])
+    d = design(spec, PRESETS["4.6"])
+    out = {}
+    for how in ("whole", "cut"):
+        cfg = {"spec": spec, "dt_s": 1e-3, "sink": "save", "save_path": str(tmp_path / f"{how}.rrd"),
+               "twins": ("shadow", "closed-loop"), "controller": make_controller(d, 1e-3, spec.motor_voltage_limit_V),
+               "x0_m": None, "theta0_rad": None, "rate_Hz": 100.0, "capacity": 1 << 16, "poll_s": 0.2,
+               "web_port": None, "grpc_port": None, "seed": 0, "resync_s": 0.25, "rate_window_s": 0.1}
+        w = _LiveWorker(cfg)
+        if how == "whole":
+            assert w.advance(rows) == rows.shape[0]
+        else:
+            rng = np.random.default_rng(1)
+            left = rows
+            while left.shape[0]:
+                budget = iter(range(int(rng.integers(0, 40))))
+                m = w.advance(left, may_go=lambda: next(budget, None) is not None)
+                left = left[m:]
+        pend = w._pending
+        out[how] = (np.concatenate([p[0] for p in pend]), [np.concatenate([p[1][i] for p in pend]) for i in (0, 1)],
+                    w.sq.copy(), w.resyncs, w.steps)
+        w.flush()
+        assert w.logged == len(range(0, rows.shape[0], 10))
+        w.close()
+    a, b = out["whole"], out["cut"]
+    np.testing.assert_array_equal(a[0], b[0])
+    for i in (0, 1):
+        np.testing.assert_array_equal(a[1][i], b[1][i])
+    np.testing.assert_allclose(a[2], b[2], rtol=1e-12)
+    assert a[3] == b[3] == 4 and a[4] == b[4] == 2 * rows.shape[0]

@@ -379,18 +379,22 @@ def log_scene(rec, model, *, twin: bool = True, twin_label: str = "twin") -> Rig
 
 # --- live ----------------------------------------------------------------------------------------
 _FIELDS = 5          # t, x, theta, u, reference per pushed sample
+_now_ns = time.perf_counter_ns     # a system-wide monotonic clock (CLOCK_MONOTONIC, QueryPerformanceCounter)
 
 
 class LiveStreamer:
     """Stream a running rig (and its twin, in lock step) to Rerun without disturbing the loop.
 
-    The loop calls :meth:`push` once per sample: it writes five floats into a shared-memory
-    ring and bumps a counter - no allocation, no lock, no system call, never blocks (about a
-    microsecond). A separate *process* (so the loop's interpreter lock is never contended), at
-    the lowest scheduling priority (SCHED_IDLE on Linux: on a busy machine the loop wins the CPU), reads the
-    ring every ``poll_s``, steps the twin(s) with every sample, decimates to ``rate_Hz`` and
-    logs to Rerun. If the process falls more than the ring behind, the
-    oldest samples are dropped (counted in :meth:`close`'s statistics).
+    The loop calls :meth:`push` once per sample: it writes five floats and the time into a
+    shared-memory ring and bumps a counter - no allocation, no lock, no system call, never
+    blocks (about a microsecond). A separate *process* (so the loop's interpreter lock is never
+    contended), at the lowest scheduling priority (SCHED_IDLE on Linux: on a busy machine the
+    loop wins the CPU), reads the ring every ``poll_s``, steps the twin(s) with every sample,
+    decimates to ``rate_Hz`` and logs to Rerun. It steps the twins only in the loop's idle
+    time, from a push for 60 % of a period: MuJoCo running on the other core while the loop
+    computes slowed the virtual rig's computation (its p99 by 20-40 % on the development VM),
+    Rerun's logging did not. If the process falls more than the ring behind, the oldest
+    samples are dropped (counted in :meth:`close`'s statistics).
 
     Parameters
     ----------
@@ -419,9 +423,9 @@ class LiveStreamer:
     poll_s : float
         How often the process reads the ring (s): the viewer's refresh. Each read costs the
         process a dozen Rerun calls whatever the number of rows, and each burst of twin steps
-        slows the loop's own computation on a shared core for a while after it (about 3 % of
-        its median at ten 1 ms MuJoCo bursts a second on the development VM, a pure Python burst
-        of the same length not measurably): fewer, longer reads disturb the loop less.
+        slowed the loop's computation on the development VM for a while after it (ten 1 ms
+        MuJoCo bursts a second: about 3 % of its median; pure Python bursts: not measurably),
+        so fewer, longer reads disturb the loop less.
     web_port, grpc_port : int, optional
         Ports for ``sink="serve"``.
     seed : int
@@ -498,7 +502,7 @@ class LiveStreamer:
         self._shm = shared_memory.SharedMemory(create=True, size=nbytes)
         buf = self._shm.buf
         buf[:nbytes] = bytes(nbytes)
-        self._head = buf[:64].cast("q")            # [0]: samples pushed, [1]: stop request
+        self._head = buf[:64].cast("q")            # [0]: samples pushed, [1]: stop request, [2]: last push (ns)
         self._ring = buf[64:nbytes].cast("d")
         # a fresh interpreter (-I: the current folder is not on sys.path, so a checkout's control/
         # cannot shadow python-control), not multiprocessing's spawn: that re-runs the caller's
@@ -565,6 +569,7 @@ class LiveStreamer:
         ring[b + 4] = reference_m
         self._n = n + 1
         self._head[0] = n + 1
+        self._head[2] = _now_ns()        # when the loop last handed over: its idle time starts
 
     def close(self, timeout_s: float = 30.0) -> dict:
         """Let the process log what is left, close its sink and end; returns its statistics.
@@ -668,6 +673,7 @@ class _LiveWorker:
         self.logged = 0
         self.steps = 0
         self.resyncs = 0
+        self._pending: list = []        # (kept rig rows, [kept twin outputs]) stepped, not yet logged
 
     def _start_twins(self, first_row) -> None:
         c = self.cfg
@@ -677,64 +683,79 @@ class _LiveWorker:
             tw.restart(x0, th0)
         self.started = True
 
-    def _step_shadow_resynced(self, tw, rows: np.ndarray, k0: int) -> np.ndarray:
-        """The shadow twin over ``rows`` (the first is sample ``k0``), put back on the rig's
-        measured state every ``resync_every`` samples (:func:`~ballbeam.twin.shadow.trailing_state`)."""
+    def advance(self, rows: np.ndarray, may_go=None) -> int:
+        """Step the twins through the samples of ``rows`` (n x 5) in order; returns how many.
+
+        ``may_go()``, if given, is asked before each sample and a False stops the stepping there
+        (the rest is for a later call). What is stepped waits in a buffer for :meth:`flush`.
+        """
         from .shadow import trailing_state
 
         n = rows.shape[0]
-        hist = np.concatenate([self.hist, rows[:, :3]])
-        off = hist.shape[0] - n
-        out = np.empty((n, 3))
-        every, w, step = self.resync_every, self.window, tw.step
-        u = rows[:, 3].tolist()
-        for j in range(n):
-            k = k0 + j
-            if k and k % every == 0 and off + j + 1 >= 3:
-                seg = hist[max(0, off + j + 1 - w): off + j + 1]
-                tw.restart(*trailing_state(seg[:, 0], seg[:, 1], seg[:, 2]))
-                self.resyncs += 1
-            out[j] = step(u[j])
-        self.hist = hist[-w:]
-        return out
-
-    def process(self, rows: np.ndarray) -> None:
-        """Step the twins with every sample of ``rows`` (n x 5), log every ``every``-th."""
-        n = rows.shape[0]
         if n == 0:
-            return
+            return 0
         if not self.started:
             self._start_twins(rows[0])
-        k0 = self.k
-        keep = ((k0 + np.arange(n)) % self.every) == 0
-        self.k += n
-        kept = rows[keep]
+        k0, every, w = self.k, self.resync_every, self.window
+        outs = [np.empty((n, 3)) for _ in self.twins]
+        steps = [(tw.step, kind == "shadow", out) for (_, kind, tw), out in zip(self.twins, outs)]
+        u, ref = rows[:, 3].tolist(), rows[:, 4].tolist()
+        m = n
+        for j in range(n):
+            if may_go is not None and not may_go():
+                m = j
+                break
+            k = k0 + j
+            if every and k and k % every == 0:
+                seg = np.concatenate([self.hist, rows[:j + 1, :3]])[-w:]
+                if seg.shape[0] >= 3:
+                    for (_, kind, tw) in self.twins:
+                        if kind == "shadow":
+                            tw.restart(*trailing_state(seg[:, 0], seg[:, 1], seg[:, 2]))
+                            self.resyncs += 1
+            for step, shadow, out in steps:
+                out[j] = step(u[j] if shadow else ref[j])
+        if m == 0:
+            return 0
+        done = rows[:m]
+        if every:
+            self.hist = np.concatenate([self.hist, done[:, :3]])[-w:]
+        if self.twins:
+            self.sq += np.sum((done[:, 1:4] - outs[0][:m]) ** 2, axis=0)
+            self.nres += m
+        self.steps += m * len(self.twins)
+        keep = ((k0 + np.arange(m)) % self.every) == 0
+        self.k += m
+        self._pending.append((done[keep], [o[:m][keep] for o in outs]))
+        return m
+
+    def flush(self) -> None:
+        """Log what :meth:`advance` stepped: the rig, the reference, the twins, the poses, the residuals."""
+        if not self._pending:
+            return
+        kept = np.concatenate([p[0] for p in self._pending])
+        outs = [np.concatenate([p[1][i] for p in self._pending]) for i in range(len(self.twins))]
+        self._pending = []
         t = kept[:, 0]
+        if not t.size:
+            return
         rig = {"x": kept[:, 1], "theta": kept[:, 2], "u": kept[:, 3]}
         rec, pose = self.rec, self.pose
-        if t.size:
-            send_signals(rec, "rig", t, rig)
-            send_signals(rec, "reference", t, {"x": kept[:, 4]})
-            send_poses(rec, pose, "rig", t, rig["x"], rig["theta"])
-        for i, (src, kind, tw) in enumerate(self.twins):
-            if kind == "shadow" and self.resync_every:
-                out = self._step_shadow_resynced(tw, rows, k0)
-            else:
-                step = tw.step
-                out = np.array([step(v) for v in rows[:, 3 if kind == "shadow" else 4].tolist()])
-            self.steps += n
-            if i == 0:
-                self.sq += np.sum((rows[:, 1:4] - out) ** 2, axis=0)
-                self.nres += n
-            if not t.size:
-                continue
-            o = out[keep]
+        send_signals(rec, "rig", t, rig)
+        send_signals(rec, "reference", t, {"x": kept[:, 4]})
+        send_poses(rec, pose, "rig", t, rig["x"], rig["theta"])
+        for i, ((src, _, _), o) in enumerate(zip(self.twins, outs)):
             sig = {"x": o[:, 0], "theta": o[:, 1], "u": o[:, 2]}
             send_signals(rec, src, t, sig)
             if i == 0:
                 send_poses(rec, pose, "twin", t, sig["x"], sig["theta"])
                 send_residuals(rec, t, {s: rig[s] - sig[s] for s in sig})
         self.logged += int(t.size)
+
+    def process(self, rows: np.ndarray) -> None:
+        """Step the twins with every sample of ``rows`` (n x 5) and log every ``every``-th."""
+        self.advance(rows)
+        self.flush()
 
     def close(self) -> None:
         self.rec.flush()
@@ -798,22 +819,57 @@ def _worker_main() -> None:
     dropped = 0
     margin = min(4096, cap // 4)
     poll = config["poll_s"]
+    dt_ns = int(config["dt_s"] * 1e9)
+    # MuJoCo on the other core slows the loop's own computation while they overlap, so the twins
+    # step only in the loop's idle time: from a push (the loop's output is out) for 60 % of a
+    # period, well before its next tick; if the pushes stop for 20 periods the loop is not
+    # running and the twins step freely. Rerun's logging, not MuJoCo, goes on at any time.
+    window_ns, idle_ns = int(0.6 * dt_ns), 20 * dt_ns
+    nap = min(1e-4, 0.1 * config["dt_s"])
+
+    def in_window() -> bool:
+        return _now_ns() - head[2] < window_ns
+
+    pending = np.empty((0, _FIELDS))
+    next_read = time.monotonic()
     while True:
         stop = head[1] != 0
-        h = int(head[0])
-        if h - tail > cap - margin:            # the ring overran: skip to what is still intact
-            skip = h - tail - (cap - margin)
-            dropped += skip
-            tail += skip
-        if h > tail:
-            idx = np.arange(tail, h) & (cap - 1)
-            worker.process(ring[idx].copy())
-            tail = h
-        if stop and int(head[0]) == tail:
+        now = time.monotonic()
+        if now >= next_read or stop:
+            next_read = now + poll
+            h = int(head[0])
+            if h - tail > cap - margin:            # the ring overran: skip to what is still intact
+                skip = h - tail - (cap - margin)
+                dropped += skip
+                tail += skip
+            if h > tail:
+                idx = np.arange(tail, h) & (cap - 1)
+                pending = np.concatenate([pending, ring[idx]]) if pending.size else ring[idx].copy()
+                tail = h
+            if pending.shape[0] > cap:             # the twins cannot keep up: drop the oldest
+                dropped += pending.shape[0] - cap
+                pending = pending[-cap:]
+        if pending.shape[0]:
+            since = _now_ns() - head[2]
+            if stop or since > idle_ns:
+                m = worker.advance(pending)
+            elif since < window_ns:
+                m = worker.advance(pending, may_go=in_window)
+            else:
+                m = 0
+            if m:
+                pending = pending[m:]
+            if not pending.shape[0]:
+                worker.flush()
+        if stop and int(head[0]) == tail and not pending.shape[0]:
             break
         if os.getppid() != ppid:                         # the loop's process is gone
             break
-        time.sleep(poll)
+        if pending.shape[0]:
+            time.sleep(nap)                              # catch the loop's next idle time
+        else:
+            time.sleep(max(0.0, next_read - time.monotonic()))
+    worker.flush()
     worker.close()
     del ring
     head.release()
