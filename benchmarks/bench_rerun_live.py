@@ -19,11 +19,9 @@ The loop hands each sample to the streamer through ``run_loop(on_sample=streamer
 hook that ``ballbeam rig run --rerun`` uses.
 
 ``--interleave S`` measures the same thing inside one run, where the host's slow drifts cancel:
-a gate process pauses the streaming process (SIGSTOP) in every other block of S seconds of
-samples and lets it go on (SIGCONT) in the others, and the loop's per-sample lateness and
-computation are compared between the two kinds of block (leaving out 0.2 s after each switch).
-A paused stream holds its samples in the ring, so a running block also does the paused one's
-backlog: the comparison is pessimistic for streaming.
+the loop hands its samples to the stream only in every other block of S seconds (the stream
+then has nothing to do in the others), and the loop's per-sample lateness and computation are
+compared between the two kinds of block, leaving out each block's first poll period + 0.1 s.
 
     python benchmarks/bench_rerun_live.py [--duration 60] [--repeat 1] [--twins shadow] [--json]
     python benchmarks/bench_rerun_live.py --interleave 2 [--duration 60]
@@ -48,14 +46,14 @@ def _others(cpu):
     return None if cpu is None else sorted(set(os.sched_getaffinity(0)) - {cpu})
 
 
-def _one(spec, d, comp, dt, sc, streamer_cfg, out_dir: Path, tag: str, cpu=None) -> dict:
+def _one(spec, d, comp, dt, sc, streamer_cfg, out_dir: Path, tag: str, cpu=None, plant="twin") -> dict:
     from ballbeam.control.runtime import make_controller
     from ballbeam.hardware.loop import run_scenario
     from ballbeam.hardware.virtual import VirtualBoard
     from ballbeam.twin.rerun_layer import LiveStreamer
 
     ctrl = make_controller(d, dt, spec.motor_voltage_limit_V, deadzone=comp)
-    board = VirtualBoard(spec, dt, plant="twin", x0_m=sc.x0_m)
+    board = VirtualBoard(spec, dt, plant=plant, x0_m=sc.x0_m)
     kw = dict(realtime=True, deadline_s=1.0, handle_signals=False, log_path=out_dir / f"{tag}.csv",
               meta={"controller_name": "4.6"}, cpu=cpu)
     streamer = None
@@ -78,39 +76,9 @@ def _one(spec, d, comp, dt, sc, streamer_cfg, out_dir: Path, tag: str, cpu=None)
     return out
 
 
-_GATE = r"""
-import os, signal, sys, time
-from multiprocessing import resource_tracker, shared_memory
-os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
-name, pid, per_block = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
-if sys.argv[4]:
-    os.sched_setaffinity(0, {int(c) for c in sys.argv[4].split(",")})
-shm = shared_memory.SharedMemory(name=name)
-try:
-    resource_tracker.unregister(shm._name, "shared_memory")
-except Exception:
-    pass
-head = shm.buf[:64].cast("q")
-paused = False
-try:
-    while head[1] == 0 and os.getppid() != 1:
-        want = (int(head[0]) // per_block) % 2 == 1
-        if want != paused:
-            os.kill(pid, signal.SIGSTOP if want else signal.SIGCONT)
-            paused = want
-        time.sleep(0.002)
-finally:
-    os.kill(pid, signal.SIGCONT)
-    head.release()
-    shm.close()
-"""
-
-
-def _interleaved(spec, d, comp, dt, sc, streamer_cfg, out_dir: Path, block_s: float, cpu=None) -> dict:
-    """One streamed run with the stream paused in every other block of ``block_s`` s."""
-    import subprocess
-    import sys
-
+def _interleaved(spec, d, comp, dt, sc, streamer_cfg, out_dir: Path, block_s: float, cpu=None,
+                 plant="twin") -> dict:
+    """One streamed run whose samples go to the stream only in every other block of ``block_s`` s."""
     import numpy as np
 
     from ballbeam.control.runtime import make_controller
@@ -120,32 +88,32 @@ def _interleaved(spec, d, comp, dt, sc, streamer_cfg, out_dir: Path, block_s: fl
 
     per_block = int(round(block_s / dt))
     ctrl = make_controller(d, dt, spec.motor_voltage_limit_V, deadzone=comp)
-    board = VirtualBoard(spec, dt, plant="twin", x0_m=sc.x0_m)
+    board = VirtualBoard(spec, dt, plant=plant, x0_m=sc.x0_m)
     streamer = LiveStreamer(spec, dt, sink="save", save_path=out_dir / "interleaved.rrd", x0_m=sc.x0_m,
                             controller=make_controller(d, dt, spec.motor_voltage_limit_V, deadzone=comp),
                             cpus=_others(cpu), **streamer_cfg).start()
-    others = _others(cpu)
-    gate = subprocess.Popen([sys.executable, "-I", "-c", _GATE, streamer._shm.name, str(streamer._proc.pid),
-                             str(per_block), ",".join(map(str, others)) if others else ""])
+
+    def hook(t_s, x_m, theta_rad, u_V, reference_m, _push=streamer.push, _per=per_block, _dt=dt):
+        # after the sample's output is written (outside the computation measured)
+        if int(t_s / _dt + 0.5) // _per % 2 == 0:
+            _push(t_s, x_m, theta_rad, u_V, reference_m)
+
     try:
         res = run_scenario(board, ctrl, spec, sc, realtime=True, deadline_s=1.0, handle_signals=False,
                            log_path=out_dir / "interleaved.csv", meta={"controller_name": "4.6"},
-                           on_sample=streamer.push, cpu=cpu)
+                           on_sample=hook, cpu=cpu)
     finally:
-        import signal
-        streamer._head[1] = 1                      # the gate's cue to let go
-        gate.wait(timeout=10)
-        import os
-        os.kill(streamer._proc.pid, signal.SIGCONT)
         st = streamer.close()
+    # a block's first samples are left out: the stream may still be on the last block's samples
+    guard_s = streamer.config["poll_s"] + 0.1
     k = np.arange(res.samples)
     block = k // per_block
-    settled = (k % per_block) >= int(round(0.2 / dt))
+    settled = (k % per_block) >= int(round(guard_s / dt))
     comp_us, late_us = res.data["computation_us"], res.data["late_us"]
     out = {"samples": res.samples, "block_s": block_s, "blocks": int(block[-1]) + 1, "stop": res.stop_reason,
            "streamer": {kk: st.get(kk) for kk in ("pushed", "dropped", "logged", "twin_steps")}}
     per = {}
-    for name, sel in (("running", block % 2 == 0), ("paused", block % 2 == 1)):
+    for name, sel in (("streamed", block % 2 == 0), ("idle", block % 2 == 1)):
         m = sel & settled
         blocks = sorted(set(block[m].tolist()))
         per[name] = {"computation_p50_us": float(np.percentile(comp_us[m], 50)),
@@ -153,7 +121,7 @@ def _interleaved(spec, d, comp, dt, sc, streamer_cfg, out_dir: Path, block_s: fl
                      "lateness_p99_us": float(np.percentile(late_us[m], 99)),
                      "block_p50s": [float(np.median(comp_us[m & (block == b)])) for b in blocks]}
     out.update(per)
-    # each running block against the mean of the paused blocks either side of it
+    # each streamed block against the mean of the idle blocks either side of it
     p50 = {b: float(np.median(comp_us[settled & (block == b)])) for b in range(out["blocks"])}
     pairs = [p50[b] / (0.5 * (p50[b - 1] + p50[b + 1])) for b in range(2, out["blocks"] - 1, 2)]
     out["block_ratio_median"] = float(np.median(pairs)) if pairs else float("nan")
@@ -168,11 +136,14 @@ def main(argv=None) -> int:
     ap.add_argument("--twins", default="shadow", help="comma list: shadow, closed-loop, or none")
     ap.add_argument("--rate", type=float, default=100.0, help="rows per second streamed")
     ap.add_argument("--cpu", type=int, default=None,
-                    help="pin the loop to this CPU and the streaming process (and the gate) to the others")
+                    help="pin the loop to this CPU and the streaming process to the others")
+    ap.add_argument("--plant", choices=["twin", "nonlinear"], default="twin",
+                    help="the virtual rig's plant: the MuJoCo twin (default) or the nonlinear equations (no MuJoCo "
+                         "in the loop, as on the real rig)")
     ap.add_argument("--poll", type=float, default=0.2, help="how often the streaming process reads the ring (s)")
     ap.add_argument("--resync", type=float, default=0.0, help="shadow twin re-sync period (s; 0: never)")
     ap.add_argument("--interleave", type=float, default=0.0, metavar="S",
-                    help="one run, the stream paused in every other block of S s (see above)")
+                    help="one run, streamed in every other block of S s only (see above)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
 
@@ -190,18 +161,18 @@ def main(argv=None) -> int:
     cfg = {"twins": twins, "rate_Hz": args.rate, "resync_s": args.resync, "poll_s": args.poll}
     if args.interleave > 0:
         with tempfile.TemporaryDirectory() as tmp:
-            r = _interleaved(spec, d, comp, dt, sc, cfg, Path(tmp), args.interleave, args.cpu)
+            r = _interleaved(spec, d, comp, dt, sc, cfg, Path(tmp), args.interleave, args.cpu, args.plant)
         if args.json:
             print(json.dumps(r, default=str))
             return 0
-        print(f"one {args.duration:g} s run, {r['blocks']} blocks of {args.interleave:g} s, stream running in the "
+        print(f"one {args.duration:g} s run, {r['blocks']} blocks of {args.interleave:g} s, samples streamed in the "
               f"even ones; stop {r['stop']}; streamer {r['streamer']}")
-        print(f"{'figure':22s} {'running':>9s} {'paused':>9s} {'ratio':>7s}")
+        print(f"{'figure':22s} {'streamed':>9s} {'idle':>9s} {'ratio':>7s}")
         for kk in ("computation_p50_us", "computation_p99_us", "lateness_p99_us"):
-            a, b = r["running"][kk], r["paused"][kk]
+            a, b = r["streamed"][kk], r["idle"][kk]
             print(f"{kk:22s} {a:9.1f} {b:9.1f} {a / b if b else float('nan'):7.3f}")
         if r["block_ratio_iqr"]:
-            print(f"computation p50, each running block / its paused neighbours: median "
+            print(f"computation p50, each streamed block / its idle neighbours: median "
                   f"{r['block_ratio_median']:.3f}, quartiles {r['block_ratio_iqr'][0]:.3f}-{r['block_ratio_iqr'][1]:.3f}")
         return 0
     runs = {"plain": [], "streamed": []}
@@ -210,7 +181,7 @@ def main(argv=None) -> int:
             order = ("plain", "streamed") if i % 2 == 0 else ("streamed", "plain")
             for kind in order:
                 r = _one(spec, d, comp, dt, sc, cfg if kind == "streamed" else None, Path(tmp), f"{kind}{i}",
-                       args.cpu)
+                       args.cpu, args.plant)
                 runs[kind].append(r)
                 if not args.json:
                     figs = "  ".join(f"{k}={r[k]:.1f}" if isinstance(r[k], float) else f"{k}={r[k]}" for k in FIGURES)
