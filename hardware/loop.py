@@ -264,14 +264,15 @@ def _raise_priority() -> str:
     return "normal"
 
 
-def _check_cpu(cpu) -> None:
-    """A CPU the process may run on, or ValueError."""
+def check_cpu(cpu) -> set[int]:
+    """The CPUs this process may run on, when ``cpu`` is one of them; else ValueError."""
     import os
     if not hasattr(os, "sched_setaffinity"):
         raise ValueError("pinning the loop to a CPU needs Linux (os.sched_setaffinity)")
     allowed = os.sched_getaffinity(0)
     if not isinstance(cpu, int) or isinstance(cpu, bool) or cpu not in allowed:
         raise ValueError(f"CPU {cpu!r} is not one this process may run on ({', '.join(map(str, sorted(allowed)))})")
+    return allowed
 
 
 def _pin(cpu: int) -> set[int]:
@@ -409,7 +410,7 @@ def run_loop(board: Board, controller, spec, *, reference_m: Sequence[float], ex
         raise ValueError(f"deadline_s must be positive, got {deadline_s!r}")
     spin = float(spin_s) if spin_s is not None else math.inf   # busy-wait: see the spin_s docstring
     if cpu is not None:
-        _check_cpu(cpu)
+        check_cpu(cpu)
         meta = {**(meta or {}), "cpu": int(cpu)}
     affinity_was = None
     cal = calib.calibration_from_spec(spec, encoder_sign=encoder_sign)

@@ -146,12 +146,11 @@ def _run(args) -> int:
         raise UserError(f"--rerun-resync must be a non-negative time, got {args.rerun_resync}")
     others = None
     if args.cpu is not None:
-        import os
-        allowed = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else set()
-        if args.cpu not in allowed:
-            raise UserError(f"--cpu {args.cpu}: not a CPU this process may run on "
-                            f"({', '.join(map(str, sorted(allowed))) or 'no CPU affinity on this OS'})")
-        others = sorted(allowed - {args.cpu}) or None
+        from ballbeam.hardware.loop import check_cpu
+        try:
+            others = sorted(check_cpu(args.cpu) - {args.cpu}) or None
+        except ValueError as exc:
+            raise UserError(f"--cpu: {exc}") from None
     ctrl, desc = controller_from_args(args, spec, dt, vlim)
     board = _open(args, spec, dt, scenario=sc, chain=chain)
     log = None if args.no_log else (args.log or "rig-run.csv")

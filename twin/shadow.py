@@ -46,7 +46,7 @@ class ShadowTwin:
         from .sim import Chain, make_plant
 
         self.plant = make_plant(plant, spec, dt_s, Chain())
-        self.plant.reset(float(x0_m), float(theta0_rad))
+        self.restart(x0_m, theta0_rad)
 
     def restart(self, x_m: float, theta_rad: float, x_dot_m_s: float = 0.0, theta_dot_rad_s: float = 0.0) -> None:
         """Put the twin on a state: ball position (m) and beam angle (rad), and their rates (m/s, rad/s)."""
@@ -226,8 +226,7 @@ def shadow_replay(spec, meta: Mapping, data: Mapping[str, np.ndarray], *, plant:
         if every and k in resync_at:
             lo, hi = max(0, k - half), min(u.size, k + half + 1)
             tt = np.arange(lo, hi) * dt
-            tw.plant.reset(float(xm[k]), float(thm[k]), float(np.polyfit(tt, xm[lo:hi], 1)[0]),
-                           float(np.polyfit(tt, thm[lo:hi], 1)[0]))
+            tw.restart(xm[k], thm[k], np.polyfit(tt, xm[lo:hi], 1)[0], np.polyfit(tt, thm[lo:hi], 1)[0])
         out[k] = step(v if math.isfinite(v) else 0.0)
     return {"t": np.asarray(data["t"], dtype=float), "x": out[:, 0], "theta": out[:, 1], "u": out[:, 2]}
 
