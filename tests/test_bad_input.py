@@ -31,10 +31,13 @@ def _files(d: Path) -> dict:
 
 def _setup(d: Path) -> None:
     """Files the cases point at: sentinels, broken specs and logs, overlays that widen limits."""
-    for name in ("exists.csv", "exists.meta.json", "exists.json", "exists.rrd", "exists.toml"):
+    for name in ("exists.csv", "exists.meta.json", "exists.json", "exists.rrd", "exists.toml", "exists.png", "exists.mp4"):
         (d / name).write_text(SENTINEL)
     (d / "notdir").write_text(SENTINEL)
     (d / "adir").mkdir()
+    (d / "full").mkdir()
+    (d / "full" / "run.csv").write_text(SENTINEL)
+    (d / "sidecar.rrd").write_text(SENTINEL)
     (d / "ro").mkdir()
     (d / "notutf8.toml").write_bytes(b"[overlay]\nbase = \"default\"\n# \xff\xfe\xfa\n")
     (d / "notoml.toml").write_text("this is [ not toml\n")
@@ -174,6 +177,19 @@ CASES = [
     ("render_output_under_file", ["render", "-o", "notdir/v.mp4"], "not a folder"),
     ("render_fps_inf", ["render", "--fps", "inf"], "finite"),
     ("regenerate_out_is_file", ["regenerate-models", "--out", "notdir"], "not a folder"),
+    # --- nothing is clobbered without --overwrite --------------------------------------------------
+    ("design_save_exists", ["design", "--preset", "4.6", "--save", "exists.json"], "--overwrite"),
+    ("sim_out_not_empty", ["simulate", "--plant", "linear", "--out", "full"], "--overwrite"),
+    ("compare_out_not_empty", ["compare", "--out", "full"], "--overwrite"),
+    ("identify_write_spec_exists", ["identify", "sidecar.csv", "--write-spec", "exists.toml"], "--overwrite"),
+    ("identify_out_not_empty", ["identify", "sidecar.csv", "--out", "full"], "--overwrite"),
+    ("validate_plot_exists", ["validate-linearisation", "--plot", "exists.png"], "--overwrite"),
+    ("motor_curve_plot_exists", ["motor-curve", "--plot", "exists.png"], "--overwrite"),
+    ("overlay_save_exists", ["overlay", "sidecar.csv", "--save", "exists.rrd"], "--overwrite"),
+    ("overlay_default_rrd_exists", ["overlay", "sidecar.csv"], "--overwrite"),
+    ("calibrate_out_exists", ["calibrate", "deadzone", "badmeta.csv", "--out", "exists.csv"], "--overwrite"),
+    ("render_output_exists", ["render", "-o", "exists.mp4"], "--overwrite"),
+    ("render_stereo_output_exists", ["render", "--stereo", "-o", "exists.csv"], "--overwrite"),
 ]
 
 
@@ -263,3 +279,13 @@ def test_a_run_that_fails_at_its_first_read_keeps_the_old_log(tmp_path, monkeypa
     q4.fail["task_read"] = "always"
     rc = main(Q4 + ["--log", "r.csv"])
     assert rc == 2 and (tmp_path / "r.csv").read_text() == SENTINEL and q4.calls == []
+
+
+def test_overwrite_replaces_an_output_on_purpose(tmp_path, monkeypatch, capsys):
+    """The refusal above is a default, not a wall: with --overwrite the same command replaces the file."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "d.json").write_text(SENTINEL)
+    assert main(["design", "--preset", "4.6", "--save", "d.json"]) == 2
+    assert (tmp_path / "d.json").read_text() == SENTINEL
+    assert main(["design", "--preset", "4.6", "--save", "d.json", "--overwrite"]) == 0
+    assert (tmp_path / "d.json").read_text() != SENTINEL and '"structure"' in (tmp_path / "d.json").read_text()

@@ -21,7 +21,7 @@ import os
 from pathlib import Path
 
 __all__ = ["number", "integer", "rate_Hz", "duration_s", "seed", "samples_budget", "gains", "check_output_file",
-           "check_output_dir", "physics_dt", "MAX_DURATION_S", "MAX_SAMPLES", "MAX_GAIN", "MAX_RATE_HZ"]
+           "check_output_dir", "physics_dt", "add_overwrite_args", "REPLACING_COMMANDS", "MAX_DURATION_S", "MAX_SAMPLES", "MAX_GAIN", "MAX_RATE_HZ"]
 
 MAX_DURATION_S = 3600.0
 MAX_RATE_HZ = 1e5
@@ -129,11 +129,14 @@ def check_output_file(path, what: str, *, overwrite: bool = True) -> Path:
     return p
 
 
-def check_output_dir(path, what: str) -> Path:
-    """A folder that exists and is writable, or can be made."""
+def check_output_dir(path, what: str, *, overwrite: bool = True) -> Path:
+    """A folder that exists and is writable, or can be made; an existing one that holds anything is
+    refused unless ``overwrite`` (the verb's files in it would be replaced)."""
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise _err(f"{what} {p}: exists and is not a folder")
+    if not overwrite and p.is_dir() and any(p.iterdir()):
+        raise _err(f"{what} {p}: is not empty; give a new folder or --overwrite")
     _writable_dir(p, what, p)
     return p
 
@@ -170,8 +173,12 @@ _OUTPUTS = {"out": ("--out", "dir"), "save": ("--save", "file"), "write_spec": (
 def check_args(args, *, out_is_file: bool = False) -> None:
     """Check the arguments every verb shares, by name: all floats finite, the ranges above,
     seeds, poles/gains lists, ``--fix`` values, and every output path writable. Nothing is
-    written; a failure is one UserError line."""
+    written; a failure is one UserError line. An output that exists (a file, or a folder that is
+    not empty) is refused unless ``--overwrite`` (:func:`add_overwrite_args`): nothing is clobbered
+    by default. ``regenerate-models`` is the one writer whose job is to replace its files."""
     from ._args import parse_numbers
+
+    overwrite = bool(getattr(args, "overwrite", False)) or getattr(args, "command", None) in REPLACING_COMMANDS
 
     for name, v in sorted(vars(args).items()):
         if name.startswith("_") or isinstance(v, bool):
@@ -205,9 +212,27 @@ def check_args(args, *, out_is_file: bool = False) -> None:
         if name in _OUTPUTS and v:
             o, kind = _OUTPUTS[name]
             if kind == "dir" and not (out_is_file and name == "out"):
-                check_output_dir(v, o)
+                check_output_dir(v, o, overwrite=overwrite)
             else:
-                check_output_file(v, o)
+                check_output_file(v, o, overwrite=overwrite)
+
+
+#: the verbs whose outputs replace files by design (the model files regenerated from the spec)
+REPLACING_COMMANDS = ("regenerate-models",)
+
+
+def add_overwrite_args(parser) -> None:
+    """``--overwrite`` on every subcommand that writes an output path (``--out``, ``--save``,
+    ``--write-spec``, ``-o/--output``, ``--plot``) and has no ``--overwrite`` of its own."""
+    from ._args import all_parsers
+
+    for name, p in all_parsers(parser):
+        dests = {a.dest for a in p._actions}
+        if "overwrite" in dests or not dests & set(_OUTPUTS) or name.split()[-1] in REPLACING_COMMANDS:
+            continue
+        p.add_argument("--overwrite", action="store_true",
+                       help="replace an existing output file, or write into a non-empty output folder "
+                            "(default: refuse)")
 
 
 def physics_dt(h, dt_s: float) -> float | None:

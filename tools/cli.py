@@ -56,6 +56,7 @@ def _user_error_types() -> tuple[type[BaseException], ...]:
 
 def build_parser() -> argparse.ArgumentParser:
     from ._args import HelpFormatter, all_parsers
+    from ._validate import add_overwrite_args
 
     parser = argparse.ArgumentParser(
         prog="ballbeam",
@@ -74,6 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
             raise
         p = mod.add_parser(sub, name)
         p.set_defaults(_run=mod.run)
+    add_overwrite_args(parser)            # no output is clobbered without --overwrite
     for _, p in all_parsers(parser):      # every subcommand's help shows the defaults
         p.formatter_class = HelpFormatter
     return parser

@@ -29,22 +29,20 @@ def run(args) -> int:
 
     from ballbeam.models.spec import load_spec
 
+    from ._validate import check_args, check_spec_rate, physics_dt
     from .cli import UserError
 
-    if args.plot is not None:
-        plot = Path(args.plot)
-        if plot.suffix.lower() != ".png":
-            raise UserError(f"--plot writes a PNG: give a .png file name, got {args.plot!r}")
-        if not plot.parent.is_dir():
-            raise UserError(f"--plot: no such directory {str(plot.parent)!r}")
+    if args.plot is not None and Path(args.plot).suffix.lower() != ".png":
+        raise UserError(f"--plot writes a PNG: give a .png file name, got {args.plot!r}")
+    check_args(args)        # the --plot path writable and not clobbered, before anything runs
     spec = load_spec(args.spec)
-    from ._validate import check_spec_rate, physics_dt
     h = physics_dt(args.physics_dt, check_spec_rate(spec))
 
     from ballbeam.twin.motor_curve import motor_curve, plot_motor_curve
 
     c = motor_curve(spec, args.plant, physics_dt_s=h)
     if args.plot:
+        Path(args.plot).parent.mkdir(parents=True, exist_ok=True)   # checked creatable by check_args
         plot_motor_curve(c, args.plot)
     obj = c.to_json()
     if args.json:

@@ -57,9 +57,13 @@ def _display_available() -> bool:
 
 
 def run(args) -> int:
-    from ._validate import check_args
-    check_args(args)
     from pathlib import Path
+
+    from ._validate import check_args, check_output_file
+    check_args(args)
+    if not (args.serve or args.spawn) and not args.save:      # the default LOG.rrd beside the log
+        check_output_file(Path(args.log).with_suffix(".rrd"), "the recording (LOG.rrd; --save names another)",
+                          overwrite=args.overwrite)
 
     import numpy as np
 

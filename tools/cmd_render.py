@@ -106,6 +106,8 @@ def run(args) -> int:
     else:
         ipd, size, output = None, args.size or (1280, 720), args.output or "run.mp4"
     w, h = size
+    from ._validate import check_output_file
+    check_output_file(output, "-o/--output", overwrite=args.overwrite)   # the name actually written (stereo, default)
     try:
         check_gl()   # before anything else imports mujoco, and before simulating
         from ballbeam.models.model import load_model
