@@ -71,19 +71,21 @@ def test_grey_box_with_friction_on_a_friction_twin_log(runs):
     assert se["rolling_resistance_coefficient"] > 0
     # the beam block's free run from the logged u and x, stick-slip included
     assert res.details["beam_decoupled_fit_percent"] > 90
-    # closed loop, free run on the validation log: the identified model with the friction follows it nearly as
-    # well as the twin itself does without noise (the stick-slip under noise is too sensitive for 90 %)
+    # closed loop, free run on the validation log, the identified grey box as fitted (control/identify/plant.py)
     V = runs["val"]
-    coul = (p["coulomb_positive_N_m"], p["coulomb_negative_N_m"], p["K_over_R_N_m_per_V"])
     fit, kind, _ = validate(res.A, res.B, V["t"], V["u"], V["x"], V["theta"], V["e"], controller=runs["ctrl"](),
-                            chain=runs["chain"], coulomb=coul)
+                            chain=runs["chain"], grey=(p, spec))
     assert kind == "closed-loop simulation with the controller and the signal chain"
+    # a perfect model's free run, the twin itself without noise, gets 73 % / 72 % on this log: the stick-slip
+    # under the loop's unmeasured noise sets the ceiling (benchmarks/study_identify_ceiling.py), below the 90 %
     T = runs["val_truth_noiseless"]
     truth = {"x": fit_percent(V["x"], T["x"]), "theta": fit_percent(V["theta"], T["theta"])}
-    assert fit["x"] > truth["x"] - 10 and fit["theta"] > truth["theta"] - 10, (fit, truth)
+    assert truth["x"] < 90 and truth["theta"] < 90, truth
+    # the identified model reaches it: measured 74.8 % / 68.2 % against 72.9 % / 72.2 %
+    assert fit["x"] > truth["x"] - 3 and fit["theta"] > truth["theta"] - 6, (fit, truth)
     lin, _, _ = validate(res.A, res.B, V["t"], V["u"], V["x"], V["theta"], V["e"], controller=runs["ctrl"](),
                          chain=runs["chain"])
-    assert fit["theta"] > lin["theta"], (fit, lin)   # the friction in the simulation is what makes it follow
+    assert fit["theta"] > lin["theta"] and fit["x"] > lin["x"], (fit, lin)   # the friction makes it follow
 
 
 def test_friction_needs_the_grey_box_and_names_its_parameters(runs):

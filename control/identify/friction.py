@@ -85,49 +85,70 @@ def _constants(spec) -> dict:
     return k
 
 
-def _run_beam(p: Mapping[str, float], k: Mapping[str, float], u: list, xc: list, th0: float, w0: float, dt: float):
-    """(angle, rate) per sample from the logged u and x: :func:`_beam_map` with the Coulomb torque of
-    :func:`coulomb_clip` (what stops the shaft within the sample, at most c_pos or c_neg)."""
-    Ad, Bd = _beam_map(p, k, dt)
-    cp, cn = p["coulomb_positive_N_m"], p["coulomb_negative_N_m"]
-    mg = k["M"] * k["g"]
-    n = Ad.shape[0]
-    A = Ad.tolist()
-    Bu, Bx, Bt = Bd[:, 0].tolist(), Bd[:, 1].tolist(), Bd[:, 2].tolist()
-    s = [th0, w0] + ([p["K_over_R_N_m_per_V"] * (u[0] - k["Ke"] * w0)] if n == 3 else [])
-    N = len(u)
-    th_out, w_out = [0.0] * N, [0.0] * N
-    th_out[0], w_out[0] = th0, w0
-    gt = Bt[1]
-    if n == 3:       # unrolled: this loop is the fit's cost
-        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
-        bu0, bu1, bu2 = Bu
-        bx0, bx1, bx2 = Bx
-        bt0, bt1, bt2 = Bt
-        q, w, T = s
-        for i in range(N - 1):
-            ui, xi = u[i], mg * xc[i]
-            f0 = a00 * q + a01 * w + a02 * T + bu0 * ui + bx0 * xi
-            f1 = a10 * q + a11 * w + a12 * T + bu1 * ui + bx1 * xi
-            f2 = a20 * q + a21 * w + a22 * T + bu2 * ui + bx2 * xi
-            st = f1 / gt
-            f = cp if st > cp else (-cn if st < -cn else st)
-            q, w, T = f0 - bt0 * f, f1 - bt1 * f, f2 - bt2 * f
-            th_out[i + 1], w_out[i + 1] = q, w
-    else:
+class BeamRow:
+    """The beam row over one sample at a time: :func:`_beam_map` with the Coulomb torque of :func:`coulomb_clip`
+    (what stops the shaft within the sample, at most c_pos or c_neg). The fit's simulation from the logged u and x
+    (:func:`_run_beam`) and the closed-loop fit's plant (:class:`~ballbeam.control.identify.plant.GreyPlant`) both
+    step it with :meth:`run`."""
+
+    def __init__(self, p: Mapping[str, float], k: Mapping[str, float], dt: float):
+        Ad, Bd = _beam_map(p, k, dt)
+        self.cp, self.cn = p["coulomb_positive_N_m"], p["coulomb_negative_N_m"]
+        self.mg = k["M"] * k["g"]
+        self.kr, self.Ke = p["K_over_R_N_m_per_V"], k["Ke"]
+        self.n = Ad.shape[0]
+        self.A = Ad.tolist()
+        self.Bu, self.Bx, self.Bt = Bd[:, 0].tolist(), Bd[:, 1].tolist(), Bd[:, 2].tolist()
+
+    def initial(self, th0: float, w0: float, u0: float) -> list:
+        """The state [theta, theta', T] (T the motor's torque; absent without inductance), T settled at u0."""
+        return [th0, w0] + ([self.kr * (u0 - self.Ke * w0)] if self.n == 3 else [])
+
+    def run(self, s: list, u: list, xc: list, th_out: list, w_out: list, at: int = 0) -> list:
+        """Advance ``s`` one sample per entry of ``u`` (V) and ``xc`` (x cos(theta), m), held over it; the angle and
+        rate after sample i go to ``th_out[at + i]``, ``w_out[at + i]``. Returns the final state."""
+        cp, cn, mg, A = self.cp, self.cn, self.mg, self.A
+        Bu, Bx, Bt = self.Bu, self.Bx, self.Bt
+        gt = Bt[1]
+        if self.n == 3:       # unrolled: this loop is the fit's cost
+            (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
+            bu0, bu1, bu2 = Bu
+            bx0, bx1, bx2 = Bx
+            bt0, bt1, bt2 = Bt
+            q, w, T = s
+            for i in range(len(u)):
+                ui, xi = u[i], mg * xc[i]
+                f0 = a00 * q + a01 * w + a02 * T + bu0 * ui + bx0 * xi
+                f1 = a10 * q + a11 * w + a12 * T + bu1 * ui + bx1 * xi
+                f2 = a20 * q + a21 * w + a22 * T + bu2 * ui + bx2 * xi
+                st = f1 / gt
+                f = cp if st > cp else (-cn if st < -cn else st)
+                q, w, T = f0 - bt0 * f, f1 - bt1 * f, f2 - bt2 * f
+                th_out[at + i], w_out[at + i] = q, w
+            return [q, w, T]
         (a00, a01), (a10, a11) = A
         bu0, bu1 = Bu
         bx0, bx1 = Bx
         bt0, bt1 = Bt
         q, w = s
-        for i in range(N - 1):
+        for i in range(len(u)):
             ui, xi = u[i], mg * xc[i]
             f0 = a00 * q + a01 * w + bu0 * ui + bx0 * xi
             f1 = a10 * q + a11 * w + bu1 * ui + bx1 * xi
             st = f1 / gt
             f = cp if st > cp else (-cn if st < -cn else st)
             q, w = f0 - bt0 * f, f1 - bt1 * f
-            th_out[i + 1], w_out[i + 1] = q, w
+            th_out[at + i], w_out[at + i] = q, w
+        return [q, w]
+
+
+def _run_beam(p: Mapping[str, float], k: Mapping[str, float], u: list, xc: list, th0: float, w0: float, dt: float):
+    """(angle, rate) per sample from the logged u and x, by :class:`BeamRow`."""
+    row = BeamRow(p, k, dt)
+    N = len(u)
+    th_out, w_out = [0.0] * N, [0.0] * N
+    th_out[0], w_out[0] = th0, w0
+    row.run(row.initial(th0, w0, u[0]), u[:-1], xc[:-1], th_out, w_out, at=1)
     return np.array(th_out), np.array(w_out)
 
 

@@ -478,10 +478,7 @@ def identify(t, u, x, theta, e=None, *, method: str = "grey", feedback=None, con
     B = B.reshape(4, 1)
     if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
         raise IdentificationError(f"{method}: the estimate is not finite; the run may not excite the plant")
-    coulomb = None
-    if friction:
-        coulomb = (params["coulomb_positive_N_m"], params["coulomb_negative_N_m"], params["K_over_R_N_m_per_V"])
-    fit, kind, _ = _fit(A, B, data, feedback, controller, coulomb=coulomb)
+    fit, kind, _ = _fit(A, B, data, feedback, controller, grey=(params, spec) if friction else None)
     if friction:
         # the beam block alone, driven by the logged u and x: a free-run simulation of the stick-slip that
         # does not pass through the loop (a closed loop with Coulomb friction and noise is too sensitive for

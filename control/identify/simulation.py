@@ -13,7 +13,7 @@ from ballbeam.control.closed_loop import ChainedPlant, ClosedLoop
 from .blocks import _BlockProblem
 from .chain import LoopChain
 from .data import IdData, fit_percent, prepare_data
-from .friction import coulomb_clip
+from .plant import GreyPlant
 
 __all__ = ["simulate_closed_loop", "validate"]
 
@@ -97,18 +97,12 @@ class _ZohPlant:
     absolute, as the logged one is.
     """
 
-    def __init__(self, A, B, dt_s: float, x0=None, coulomb=None):
+    def __init__(self, A, B, dt_s: float, x0=None):
         A = np.asarray(A, dtype=float)
         B = np.asarray(B, dtype=float).reshape(4, 1)
         M = linalg.expm(np.block([[A, B], [np.zeros((1, 5))]]) * dt_s)
         self.Ad, self.Bd = M[:4, :4].tolist(), M[:4, 4].tolist()
         self.x0 = [0.0] * 4 if x0 is None else [float(v) for v in x0]
-        #: (c_pos, c_neg, K/R): the motor's Coulomb friction at the shaft, a torque entering as the
-        #: input does (its column Bd / (K/R) per N m), the implicit rule of control.identify.friction
-        self.coulomb = None if coulomb is None else tuple(float(c) for c in coulomb)
-        if self.coulomb is not None:
-            kr = self.coulomb[2]
-            self.Bf = [b / kr for b in self.Bd]
         self.reset()
 
     def reset(self, *_ignored) -> None:
@@ -121,16 +115,11 @@ class _ZohPlant:
         s, Ad, Bd = self.s, self.Ad, self.Bd
         self.s = s = [Ad[i][0] * s[0] + Ad[i][1] * s[1] + Ad[i][2] * s[2] + Ad[i][3] * s[3] + Bd[i] * motor_V
                       for i in range(4)]
-        if self.coulomb is not None:
-            cp, cn, _ = self.coulomb
-            Bf = self.Bf
-            f = coulomb_clip(s[3] / Bf[3], cp, cn)
-            self.s = s = [s[i] - Bf[i] * f for i in range(4)]
         return s[0], s[2]
 
 
 def _simulate_with_controller(A, B, controller, e, dt_s, reference=None, x0=None, chain: LoopChain | None = None,
-                              coulomb=None):
+                              grey=None):
     """Step the plant (exact ZOH discretisation) with a runtime controller object, through the
     closed-loop step (:class:`~ballbeam.control.closed_loop.ClosedLoop`).
 
@@ -139,11 +128,12 @@ def _simulate_with_controller(A, B, controller, e, dt_s, reference=None, x0=None
     (volts / amplifier gain, the board limit, the command low-pass, times the gain, the
     amplifier's rail) between the controller and the plant. Returns the measured (x, theta)
     per sample; NaN from a sample where the plant has left (|x| or |theta| above 1e3).
+    ``grey`` = (parameters, spec): the plant is that grey box with its friction (:class:`GreyPlant`), not A, B.
     """
     N = len(e)
     r = (np.zeros(N) if reference is None else np.asarray(reference, dtype=float)).tolist()
     el = np.asarray(e, dtype=float).tolist()
-    plant = _ZohPlant(A, B, dt_s, x0, coulomb=coulomb)
+    plant = _ZohPlant(A, B, dt_s, x0) if grey is None else GreyPlant(grey[0], grey[1], dt_s, x0)
     rig = ChainedPlant(None, plant, dt_s, noise_samples=N, constants=(chain or LoopChain()).constants(dt_s))
     loop = ClosedLoop(controller, rig)
     # the encoder's zero at theta = 0 (the logged angle is absolute), the sensor settled at x0
@@ -152,8 +142,8 @@ def _simulate_with_controller(A, B, controller, e, dt_s, reference=None, x0=None
     run = loop.stepper(r, el, [0.0] * N, rec)
     for k in range(N):
         run(k, k + 1)
-        s = plant.s
-        if abs(s[0]) > 1e3 or abs(s[2]) > 1e3:
+        xs, ths = plant.observe()
+        if abs(xs) > 1e3 or abs(ths) > 1e3:
             rec[2][k + 1:] = rec[3][k + 1:] = [math.nan] * (N - k - 1)
             break
     y = np.column_stack([rec[2], rec[3]])    # the measured x and theta
@@ -170,7 +160,7 @@ def _decoupled_sim(A, B, data: IdData) -> np.ndarray:
 
 
 def validate(A, B, t, u, x, theta, e=None, *, feedback=None, controller=None, reference=None,
-             chain: LoopChain | None = None, coulomb=None) -> tuple[dict, str, np.ndarray]:
+             chain: LoopChain | None = None, grey=None) -> tuple[dict, str, np.ndarray]:
     """Fit (%) of a plant on a run, by simulation.
 
     Returns
@@ -183,21 +173,22 @@ def validate(A, B, t, u, x, theta, e=None, *, feedback=None, controller=None, re
         driven by the other's measured output and the logged u).
     yhat : (N, 2) ndarray
 
-    ``coulomb`` = (c_pos, c_neg, K/R): the plant of the closed-loop simulation with the controller
-    has the motor's Coulomb friction (``identify --friction``'s model).
+    ``grey`` = (parameters, spec) of ``identify --friction``: the closed-loop simulation with the controller
+    runs that grey box as fitted, friction and the ball's exact kinematics included
+    (:class:`~ballbeam.control.identify.plant.GreyPlant`), in place of A, B.
     """
     data = replace(prepare_data(t, u, x, theta, e, reference=reference), chain=chain)
-    return _fit(np.asarray(A, float), np.asarray(B, float).reshape(4, 1), data, feedback, controller, coulomb=coulomb)
+    return _fit(np.asarray(A, float), np.asarray(B, float).reshape(4, 1), data, feedback, controller, grey=grey)
 
 
-def _fit(A, B, data: IdData, feedback, controller, coulomb=None):
+def _fit(A, B, data: IdData, feedback, controller, grey=None):
     ym = np.column_stack([data.x, data.theta])
     if feedback is not None and data.e is not None:
         yhat, _ = simulate_closed_loop(A, B, feedback, data.e, data.dt_s, reference=data.reference, y_measured=ym)
         kind = "closed-loop simulation"
     elif controller is not None and data.e is not None:
         yhat = _simulate_with_controller(A, B, controller, data.e, data.dt_s, data.reference,
-                                         x0=[data.x[0], 0.0, data.theta[0], 0.0], chain=data.chain, coulomb=coulomb)
+                                         x0=[data.x[0], 0.0, data.theta[0], 0.0], chain=data.chain, grey=grey)
         kind = "closed-loop simulation with the controller" + (" and the signal chain" if data.chain else "")
     else:
         yhat = _decoupled_sim(A, B.ravel(), data)
