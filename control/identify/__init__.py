@@ -65,14 +65,16 @@ Fit and coherence
 is a *simulation*: with the feedback gain (``u = -K x + e``) the identified closed loop is
 simulated from ``e`` (and the reference), with a runtime controller object the loop is
 simulated step by step with it (and with a :class:`LoopChain`, with the position sensor's
-low-pass and the command path the controller sees on the rig); with neither, each block is
-simulated from the other's measured output. :func:`fit_ceiling_percent` is the fit a perfect
+low-pass and the command path the controller sees on the rig; with ``friction`` the plant is the
+grey box as fitted, :class:`~.plant.GreyPlant`, friction and exact ball kinematics included); with
+neither, each block is simulated from the other's measured output. On a closed-loop log with
+friction no free run reaches 90 %: benchmarks/study_identify_ceiling.py measures the ceiling. :func:`fit_ceiling_percent` is the fit a perfect
 model reaches through white measurement noise, ``100 (1 - sigma_n / std(y))``. :func:`coherence` follows MATLAB mscohere: symmetric Hann window of 1024,
 75 % overlap, no detrending.
 
 The package: :mod:`.data` (preparing a run, fit measures, coherence), :mod:`.chain`
 (:class:`LoopChain`), :mod:`.blocks` (the decoupled block fits), :mod:`.simulation`
-(closed-loop and decoupled simulation, :func:`validate`), :mod:`.subspace` (PI-MOESP),
+(closed-loop and decoupled simulation, :func:`validate`), :mod:`.plant` (the grey box with friction as a plant), :mod:`.subspace` (PI-MOESP),
 :mod:`.methods` (grey, structured, black; :func:`identify`), :mod:`.result` and
 :mod:`.overlay` (the spec overlay).
 """

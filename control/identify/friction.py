@@ -16,8 +16,8 @@ plant's rule), against the encoder's rate (central differences, a zero-phase 2nd
 low-pass). The rate row is stable (its pole near -100/s), so the simulation forgets its start
 and an error in the Coulomb levels cannot integrate up into a drifting angle.
 
-:func:`step_rate` is that one-sample update; :class:`~ballbeam.control.identify.simulation`'s
-plant for the closed-loop fit takes the same rule.
+:class:`BeamRow` is that one-sample update; the closed-loop fit's plant
+(:class:`~ballbeam.control.identify.plant.GreyPlant`) steps the same :class:`BeamRow`.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ from .blocks import _spec_constants
 from .data import IdData, IdentificationError
 
 __all__ = ["FRICTION_PARAMETERS", "BEAM_FRICTION_PARAMETERS", "nominal_friction", "fit_beam_friction",
-           "coulomb_clip"]
+           "BeamRow"]
 
 #: the Coulomb levels (N m, model sign: c_pos opposes theta' > 0), named as the spec's fields
 FRICTION_PARAMETERS = ("coulomb_positive_N_m", "coulomb_negative_N_m")
@@ -42,11 +42,6 @@ BEAM_FRICTION_PARAMETERS = ("J_bm_kg_m2", "damping_N_m_s_per_rad", "K_over_R_N_m
 
 #: the encoder rate's zero-phase low-pass (Hz, order): well above the beam's ~17 Hz rate pole
 RATE_FILTER = (50.0, 2)
-
-
-def coulomb_clip(stop: float, c_pos: float, c_neg: float) -> float:
-    """The Coulomb torque over a step: ``stop`` (what brings the shaft to rest) within [-c_neg, c_pos]."""
-    return c_pos if stop > c_pos else (-c_neg if stop < -c_neg else stop)
 
 
 def nominal_friction(spec) -> dict[str, float]:
@@ -86,8 +81,8 @@ def _constants(spec) -> dict:
 
 
 class BeamRow:
-    """The beam row over one sample at a time: :func:`_beam_map` with the Coulomb torque of :func:`coulomb_clip`
-    (what stops the shaft within the sample, at most c_pos or c_neg). The fit's simulation from the logged u and x
+    """The beam row over one sample at a time: :func:`_beam_map` with the Coulomb torque as an implicit constraint
+    (what stops the shaft within the sample, clipped to [-c_neg, c_pos]). The fit's simulation from the logged u and x
     (:func:`_run_beam`) and the closed-loop fit's plant (:class:`~ballbeam.control.identify.plant.GreyPlant`) both
     step it with :meth:`run`."""
 
