@@ -8,7 +8,10 @@ linearisation (ballbeam.twin.validate), the fit on the fitting run and on the va
 
 ``--friction``: the same with the motor's friction on and the Table 6.2 dead-zone compensation
 in the controller, as the thesis' experiments ran (for information: the linearisation is the
-friction-free model's, and the compensated motor's damping is the friction fit's).
+friction-free model's, and the compensated motor's damping is the friction fit's), and a further
+row "grey fric": ``identify --friction`` (K/R held), its fit that of the grey box as fitted
+(control/identify/plant.py). Its ceiling on these logs: benchmarks/study_identify_ceiling.py. The
+5 s target covers the friction-free methods (the friction fit takes longer, README "Identifying a rig").
 
 Run: ``python benchmarks/bench_identify.py [--friction]`` (from any directory but the repository root).
 """
@@ -56,17 +59,29 @@ def main(argv=None) -> int:
     print(f"MuJoCo twin, friction {'on, dead-zone compensation on' if args.friction else 'off'}, "
           f"{len(fit_run['t'])} samples at 1 kHz")
     kr = {"K_over_R_N_m_per_V": spec.motor.torque_constant_N_m_per_A / spec.motor.resistance_ohm}
-    for label, method, fixed in (("grey", "grey", None), ("grey K/R", "grey", kr), ("structured", "structured", None),
-                                 ("black", "black", None)):
+    rows = [("grey", "grey", None, False), ("grey K/R", "grey", kr, False), ("structured", "structured", None, False),
+            ("black", "black", None, False)]
+    if args.friction:
+        rows.append(("grey fric", "grey", kr, True))
+    for label, method, fixed, fric in rows:
         D = fit_run
         t0 = time.perf_counter()
         r = identify(D["t"], D["u"], D["x"], D["theta"], D["e"], method=method, spec=spec, controller=ctrl(),
-                     chain=chain, fixed=fixed)
+                     chain=chain, fixed=fixed, friction=fric)
         wall = time.perf_counter() - t0
-        worst = max(worst, wall)
+        if not fric:
+            worst = max(worst, wall)
         V = val_run
-        fit, _, _ = validate(r.A, r.B, V["t"], V["u"], V["x"], V["theta"], V["e"], controller=ctrl(), chain=chain)
-        errs = ", ".join(f"{k} {100 * (r.entry(k) / v - 1):+.2f} %" for k, v in ref.items())
+        fit, _, _ = validate(r.A, r.B, V["t"], V["u"], V["x"], V["theta"], V["e"], controller=ctrl(), chain=chain,
+                             grey=(r.parameters, spec) if fric else None)
+        truth = dict(ref)
+        if fric:    # the friction law's truth: A[3,3] has the viscous part; the Coulomb levels beside it
+            mf, k_r = spec.motor_friction, kr["K_over_R_N_m_per_V"]
+            truth["A[3,3]"] = -(mf.viscous_N_m_s_per_rad + k_r * spec.motor.back_emf_V_s_per_rad) / spec.inertia_total_kg_m2
+        errs = ", ".join(f"{k} {100 * (r.entry(k) / v - 1):+.2f} %" for k, v in truth.items())
+        if fric:
+            errs += "".join(f", {k} {100 * (r.parameters[k] / getattr(spec.motor_friction, k) - 1):+.2f} %"
+                            for k in ("coulomb_positive_N_m", "coulomb_negative_N_m"))
         extra = ""
         if method == "grey":
             c, se = r.parameters["coupling_length_m"], r.stderr["coupling_length_m"]
