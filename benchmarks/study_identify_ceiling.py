@@ -12,7 +12,7 @@ each excitation (rms, cutoff, excitation seed) the fit (Ch. 5's fit %, x / theta
   free-run simulation of the loop, which cannot know the log's unmeasured noise;
 * ``identified`` (with ``--identify``): ``identify --method grey --friction`` (K/R held at the datasheet's)
   fitted on another log (excitation seed + 10, noise seed 11), its free-run closed-loop fit on this one;
-* how far the log gets: |x| max, |theta| max (the beam's range is +-30 deg, Table 3.1; the twin has no stop).
+* how far the log gets: max abs x, max abs theta (the beam's range is +-30 deg, Table 3.1; the twin has no stop).
 
     python benchmarks/study_identify_ceiling.py [--rms 1,2.5] [--cutoff 12,12] [--seeds 1,2,3] [--identify]
 
@@ -77,7 +77,7 @@ def main(argv=None) -> int:
 
     print("Fit (x / theta, %) on a 20 s closed-loop log of the twin (5.3.1, friction and compensation on, noise seed 12)")
     print("| excitation | noise | twin, x0 +1 um | twin, other noise | twin, no noise |"
-          + (" identified |" if args.identify else "") + " |x| max, |theta| max |")
+          + (" identified |" if args.identify else "") + " max abs x, max abs theta |")
     print("|---|---|---|---|---|" + ("---|" if args.identify else "") + "---|")
     for r_V, c_Hz in zip(rms, cut):
         for s in seeds:
