@@ -31,7 +31,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-__all__ = ["ControllerOptions", "register_structure", "register_prefix", "register_design_file", "structures", "build_controller", "DEADZONE_MODES"]
+__all__ = ["ControllerOptions", "register_structure", "register_prefix", "register_design_file", "structures",
+           "build_controller", "DEADZONE_MODES", "DEFAULT_CONTROLLER", "default_controller", "lever_controllers"]
 
 #: Values of ``ControllerOptions.deadzone_comp``.
 DEADZONE_MODES = ("auto", "on", "off")
@@ -157,9 +158,10 @@ def build_controller(name: str, spec, dt_s: float, options: ControllerOptions) -
     from .presets import PRESETS, DesignError, design, load_design_spec
     from .runtime import make_controller
 
-    lever = getattr(spec, "layout", "direct") == "lever_arm"
-    if lever and name == LEVER_DEFAULT_FOR:
-        name = "lqr"      # the command line's default (the thesis' 4.6) means the lever-arm rig's own LQR
+    layout = getattr(spec, "layout", "direct")
+    lever = layout == "lever_arm"
+    if lever:
+        _require_lever_controller(name, spec)
     comp = DeadZoneCompensator(polarity=spec.motor_friction.polarity) if options.wants_deadzone() else None
     builder = _resolve(name)
     if builder is not None:
@@ -167,9 +169,6 @@ def build_controller(name: str, spec, dt_s: float, options: ControllerOptions) -
     pbuilder, arg = _resolve_prefix(name)
     if pbuilder is not None:
         return pbuilder(arg, spec, dt_s, options, comp)
-    if lever:
-        raise DesignError(f"controller {name!r}: the thesis' designs are for its direct-drive beam; "
-                          f"a lever-arm spec ({spec.source}) takes lqr or lqr-ee222")
     if name in PRESETS:
         d = design(spec, PRESETS[name], name=name)
     elif Path(name).suffix == ".json" or Path(name).exists():
@@ -195,11 +194,50 @@ def _build_pid(spec, dt_s: float, options: ControllerOptions, deadzone):
 
 register_structure("pid", _build_pid)
 
-#: the command line's default controller name, which a lever-arm spec reads as its own ``lqr``
-LEVER_DEFAULT_FOR = "4.6"
-# the lever-arm layout's LQRs (control/lever_arm.py; ``lqr`` its default)
+#: the controller a command runs when none is named, per layout: the thesis' best design (Sec. 4.6)
+#: on its direct-drive beam, the lever-arm rig's own LQR (control/lever_arm.py) on a BB01
+DEFAULT_CONTROLLER = {"direct": "4.6", "lever_arm": "lqr"}
+#: what a lever-arm spec takes: its LQRs by name, an open-loop prefix, a lever-arm design file
+LEVER_STRUCTURES = ("lqr", "lqr-ee222")
+LEVER_PREFIXES = ("constant",)
+LEVER_DESIGN_FILE = "lever_lqr"
+
+
+def default_controller(spec) -> str:
+    """The name of the controller run on ``spec``'s rig when none is given (:data:`DEFAULT_CONTROLLER`)."""
+    return DEFAULT_CONTROLLER[getattr(spec, "layout", "direct")]
+
+
+def lever_controllers() -> str:
+    """The controllers a lever-arm spec takes, as a refusal names them."""
+    return ", ".join([*LEVER_STRUCTURES, *(f"{p}:V" for p in LEVER_PREFIXES),
+                      "a design JSON of 'ballbeam design --spec bb01 --save'"])
+
+
+def _require_lever_controller(name: str, spec) -> None:
+    """DesignError (one line) for a controller that knows only the thesis' direct-drive beam."""
+    from .presets import DesignError
+
+    if name in LEVER_STRUCTURES or name.partition(":")[0] in LEVER_PREFIXES and ":" in name:
+        return
+    if Path(name).suffix == ".json" or Path(name).exists():
+        import json
+        try:
+            data = json.loads(Path(name).read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            data = None
+        if isinstance(data, dict) and data.get("structure") == LEVER_DESIGN_FILE:
+            return
+        what = f"design file {name!r} is not a lever-arm design"
+    else:
+        what = f"controller {name!r} is for the thesis' direct-drive beam"
+    raise DesignError(f"{what}; a lever-arm spec ({spec.source}) takes {lever_controllers()}")
+
+
+# the lever-arm layout's LQRs (control/lever_arm.py; ``lqr`` its default) and their design files
 register_structure("lqr", "ballbeam.control.lever_arm:build_lqr")
 register_structure("lqr-ee222", "ballbeam.control.lever_arm:build_lqr_ee222")
+register_design_file(LEVER_DESIGN_FILE, "ballbeam.control.lever_design:build_from_file")
 
 # the constrained and nonlinear structures (control/mpc.py, feedback_linearisation.py, sliding_mode.py):
 # by name, so that OSQP is imported only when the MPC is asked for

@@ -28,7 +28,7 @@ from ballbeam.models.build_lever import LeverGeometry, servo_constants
 from ballbeam.models.spec import RigSpec
 
 __all__ = ["LeverModel", "physical_model", "ee222_model", "hold_voltage_V", "LeverLQR", "design_lqr",
-           "LeverController", "reference_derivatives", "LEVER_DESIGNS", "build_lqr", "build_lqr_ee222",
+           "LeverController", "reference_derivatives", "LEVER_DESIGNS", "build_lever", "build_lqr", "build_lqr_ee222",
            "EE222_Q_TRACKING", "EE222_R_INPUT"]
 
 #: the EE222 score's weights (get_controller_score.m:19-20), the default LQR's x and u weights
@@ -233,14 +233,17 @@ class LeverController:
 LEVER_DESIGNS = {"lqr": "physical", "lqr-ee222": "ee222"}
 
 
-def _build(name: str, spec: RigSpec, dt_s: float, options) -> tuple[LeverController, dict]:
+def build_lever(name: str, spec: RigSpec, dt_s: float, options, design: LeverLQR | None = None
+                ) -> tuple[LeverController, dict]:
+    """(controller, description) of the lever-arm design ``name`` (:data:`LEVER_DESIGNS`), or of a
+    ``design`` computed already (a design file's, :mod:`~ballbeam.control.lever_design`)."""
     from .presets import DesignError
 
     if spec.layout != "lever_arm":
         raise DesignError(f"controller {name!r} is a lever-arm design (layout = \"lever_arm\", e.g. --spec bb01); "
                           f"{spec.source} is a {spec.layout} rig")
     model = LEVER_DESIGNS[name]
-    d = design_lqr(spec, dt_s, model=model, voltage_limit_V=options.voltage_limit_V)
+    d = design if design is not None else design_lqr(spec, dt_s, model=model, voltage_limit_V=options.voltage_limit_V)
     ctrl = LeverController(d, reference=options.reference)
     return ctrl, {"name": name, "structure": "lever_lqr", "model": model, "deadzone_comp": False,
                   "feedforward": options.reference is not None and options.reference.kind == "sine"}
@@ -248,9 +251,9 @@ def _build(name: str, spec: RigSpec, dt_s: float, options) -> tuple[LeverControl
 
 def build_lqr(spec, dt_s, options, deadzone):
     """``--controller lqr`` (the lever-arm default): the LQR on :func:`physical_model`."""
-    return _build("lqr", spec, dt_s, options)
+    return build_lever("lqr", spec, dt_s, options)
 
 
 def build_lqr_ee222(spec, dt_s, options, deadzone):
     """``--controller lqr-ee222``: the LQR on EE222's simplified model (:func:`ee222_model`)."""
-    return _build("lqr-ee222", spec, dt_s, options)
+    return build_lever("lqr-ee222", spec, dt_s, options)

@@ -8,7 +8,8 @@ are :mod:`ballbeam.models.convert`, shared with the twin.
   2 pi / (1000 x 100 x 4) rad per count). The encoder counts from zero where it was
   zeroed: the loop zeroes it at start, and the rig requires the beam levelled by hand at
   that moment (Sec. 6.1.2).
-- Ball position: ``x = L (1/2 - v / (gain supply))`` (eq. 6.1-6.2 with x from mid-beam).
+- Ball position: ``x = L (c - v / (gain supply))`` (eq. 6.1-6.2 with x from mid-beam; c the
+  sensor's mid-beam fraction, ``electronics.sensor_centre_fraction``: 1/2, the BB01's 0).
 - Motor command: the controller's motor voltage (model sign: positive turns theta
   positive) becomes the board output ``polarity * V / amplifier_gain``; the rig's wiring
   has ``polarity = -1`` (Table 6.2: positive board volts turn the beam the negative way),
@@ -38,6 +39,7 @@ class Calibration:
     amplifier_gain: float
     amplifier_max_V: float
     polarity: int
+    sensor_centre: float = 0.5     # the sensor's mid-beam reading, a fraction of gain x supply (BB01: 0)
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -55,7 +57,8 @@ def calibration_from_spec(spec, *, encoder_sign: int = 1) -> Calibration:
     return Calibration(counts_per_rev=spec.counts_per_rev, encoder_sign=int(encoder_sign),
                        beam_length_m=spec.beam.length_m, sensor_supply_V=e.sensor_supply_V,
                        sensor_gain=e.sensor_amplifier_gain, amplifier_gain=e.amplifier_gain,
-                       amplifier_max_V=e.amplifier_max_V, polarity=int(spec.motor_friction.polarity))
+                       amplifier_max_V=e.amplifier_max_V, polarity=int(spec.motor_friction.polarity),
+                       sensor_centre=e.sensor_centre_fraction)
 
 
 def counts_to_theta_rad(cal: Calibration, counts: float) -> float:
@@ -65,7 +68,7 @@ def counts_to_theta_rad(cal: Calibration, counts: float) -> float:
 
 def volts_to_x_m(cal: Calibration, ai_V: float) -> float:
     """Ball position from mid-beam (m) from the position sensor's analog-input volts."""
-    return sensor_volts_to_position_m(ai_V, cal.beam_length_m, cal.sensor_supply_V, cal.sensor_gain)
+    return sensor_volts_to_position_m(ai_V, cal.beam_length_m, cal.sensor_supply_V, cal.sensor_gain, cal.sensor_centre)
 
 
 def motor_to_board(cal: Calibration, motor_V: float) -> float:

@@ -1,7 +1,9 @@
 """Hard limits: the part of the rig's safety case that no spec, overlay or option may widen silently.
 
-The bundled rig spec (``models/rig_spec.toml``, the thesis' rig) holds the ceiling of every
-limit the safety layer enforces:
+The built-in spec of the same rig holds the ceiling of every limit the safety layer enforces:
+``models/rig_spec.toml`` (``thesis``) for a spec of the direct layout, ``models/bb01_spec.toml``
+(``bb01``) for one of the lever-arm layout (:attr:`~ballbeam.models.spec.RigSpec.builtin_name`).
+For the thesis' rig:
 
 ===============================  ===========  =========================================
 limit                            default      source (rig spec)
@@ -15,10 +17,14 @@ electronics.amplifier_max_current_A 5 A       Table F.2
 motor.peak_current_A             2.1 A        Table C.1
 ===============================  ===========  =========================================
 
-A spec or option may lower any of them freely. Raising one beyond the default spec's value
+For the BB01 (``bb01_spec.toml``): board 10 V x gain 1 = the 10 V of the EE222 saturation,
+beam 2.8 deg (the servo's 56 deg through the lever), ball 0.19 m, the VoltPAQ's 24 V and 4 A,
+and the servo's load angle (what its encoder measures) ``lever_arm.servo_angle_limit_rad``, 56 deg.
+
+A spec or option may lower any of them freely. Raising one beyond the built-in spec's value
 needs ``accept=True`` (``ballbeam rig run --accept-spec-limits``). Even then the board limit
-times the amplifier gain may not exceed the motor's rated voltage (nor the amplifier's
-rail), with the gain taken as the larger of the default rig's and the spec's: an overlay
+times the amplifier gain may not exceed the spec's motor's rated voltage (nor the amplifier's
+rail), with the gain taken as the larger of the built-in rig's and the spec's: an overlay
 that lowers the gain cannot open a loophole, and one that raises it cannot either.
 
 The watchdog is part of the same case: a timeout of 0 (no watchdog) or above
@@ -32,7 +38,8 @@ from dataclasses import asdict, dataclass
 
 from ballbeam.models.spec import SpecError
 
-__all__ = ["LimitError", "HardLimits", "check_hard_limits", "MAX_WATCHDOG_S", "CEILING_FIELDS"]
+__all__ = ["LimitError", "HardLimits", "check_hard_limits", "ceiling_spec", "MAX_WATCHDOG_S", "CEILING_FIELDS",
+           "LEVER_CEILING_FIELDS"]
 
 #: the longest watchdog timeout allowed without the acknowledgement (s): the issue's 0.1 s, i.e.
 #: 100 periods at 1 kHz, within which the board puts its outputs to 0 V by itself
@@ -42,6 +49,8 @@ MAX_WATCHDOG_S = 0.1
 CEILING_FIELDS = ("electronics.board_command_limit_V", "limits.beam_angle_rad", "limits.ball_travel_m",
                   "motor.rated_voltage_V", "electronics.amplifier_max_V", "electronics.amplifier_max_current_A",
                   "motor.peak_current_A")
+#: the lever-arm layout's further ceilings: the servo's load angle, which its encoder measures
+LEVER_CEILING_FIELDS = ("lever_arm.servo_angle_limit_rad",)
 
 
 class LimitError(SpecError):
@@ -59,7 +68,9 @@ class HardLimits:
     motor_rated_voltage_V: float
     watchdog_timeout_s: float
     accepted: bool                   # --accept-spec-limits was given
-    widened: tuple[str, ...]         # fields above the default spec's values (only with accepted)
+    widened: tuple[str, ...]         # fields above the built-in spec's values (only with accepted)
+    ceiling: str = "thesis"          # the built-in spec whose values are the ceilings
+    servo_angle_rad: float | None = None   # lever-arm layout: the servo's load-angle limit (the encoder's)
 
     def as_dict(self) -> dict:
         d = asdict(self)
@@ -68,8 +79,9 @@ class HardLimits:
 
     def describe(self) -> str:
         wd = f"{self.watchdog_timeout_s * 1e3:g} ms" if self.watchdog_timeout_s > 0 else "OFF"
+        servo = "" if self.servo_angle_rad is None else f"servo +-{math.degrees(self.servo_angle_rad):.1f} deg, "
         s = (f"limits in force: board +-{self.board_command_limit_V:g} V (motor +-{self.motor_command_limit_V:g} V), "
-             f"beam +-{math.degrees(self.beam_angle_rad):.1f} deg, ball +-{self.ball_travel_m:g} m, watchdog {wd}")
+             f"{servo}beam +-{math.degrees(self.beam_angle_rad):.1f} deg, ball +-{self.ball_travel_m:g} m, watchdog {wd}")
         if self.widened:
             s += f"; WIDENED with --accept-spec-limits: {', '.join(self.widened)}"
         return s
@@ -78,6 +90,12 @@ class HardLimits:
 def _get(spec, dotted: str) -> float:
     sec, name = dotted.split(".")
     return float(getattr(getattr(spec, sec), name))
+
+
+def ceiling_spec(spec):
+    """The built-in spec of the same rig as ``spec`` (its layout's, :attr:`RigSpec.builtin_name`): the ceilings."""
+    from ballbeam.models.spec import load_spec
+    return load_spec(spec.builtin_name)
 
 
 def check_hard_limits(spec, *, watchdog_timeout_s: float, accept: bool = False, default=None,
@@ -92,18 +110,22 @@ def check_hard_limits(spec, *, watchdog_timeout_s: float, accept: bool = False, 
     accept : bool
         The user's acknowledgement (``--accept-spec-limits``) that widened limits are meant.
     default : RigSpec, optional
-        The spec whose values are the ceilings; default the bundled one.
+        The spec whose values are the ceilings; default the built-in spec of the same rig
+        (:func:`ceiling_spec`: ``thesis`` for the direct layout, ``bb01`` for the lever-arm one).
     real_board : bool
         False for a simulated board, which has no watchdog: the watchdog clauses do not apply.
     """
     if default is None:
-        from ballbeam.models.spec import load_spec
-        default = load_spec(None)
+        default = ceiling_spec(spec)
+    if default.layout != spec.layout:
+        raise LimitError(f"{spec.source}: a {spec.layout} rig's limits cannot be checked against the "
+                         f"{default.layout} rig's ({default.source})")
     wd = float(watchdog_timeout_s)
     if not (math.isfinite(wd) and wd >= 0):
         raise LimitError(f"watchdog timeout must be a non-negative number of seconds, got {watchdog_timeout_s!r}")
     widened = []
-    for f in CEILING_FIELDS:
+    lever = spec.layout == "lever_arm"
+    for f in CEILING_FIELDS + (LEVER_CEILING_FIELDS if lever else ()):
         v, ceiling = _get(spec, f), _get(default, f)
         if v > ceiling * (1 + 1e-12):
             widened.append(f"{f} {v:g} > {ceiling:g}")
@@ -126,4 +148,5 @@ def check_hard_limits(spec, *, watchdog_timeout_s: float, accept: bool = False, 
     return HardLimits(board_command_limit_V=board, motor_command_limit_V=board * gain,
                       beam_angle_rad=float(spec.limits.beam_angle_rad), ball_travel_m=float(spec.limits.ball_travel_m),
                       motor_rated_voltage_V=float(spec.motor.rated_voltage_V), watchdog_timeout_s=wd,
-                      accepted=bool(accept), widened=tuple(widened))
+                      accepted=bool(accept), widened=tuple(widened), ceiling=getattr(default, "builtin_name", "thesis"),
+                      servo_angle_rad=float(spec.lever_arm.servo_angle_limit_rad) if lever else None)

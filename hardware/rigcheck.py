@@ -47,9 +47,11 @@ def check_report(reads: list[dict], spec, written_V: float, info: dict) -> dict:
     if e.encoder_channel in enc:
         th = calib.counts_to_theta_rad(cal, float(enc[e.encoder_channel].mean()))
         report["theta_deg"] = math.degrees(th)
-        if abs(th) > spec.limits.beam_angle_rad:
-            w.append(f"beam angle {math.degrees(th):+.1f} deg is beyond the "
-                     f"+-{math.degrees(spec.limits.beam_angle_rad):.0f} deg limit (Table 3.1)")
+        lim = spec.measured_angle_limit_rad    # the beam's, or the lever-arm servo's
+        if abs(th) > lim:
+            what = "servo angle" if spec.layout == "lever_arm" else "beam angle"
+            w.append(f"{what} {math.degrees(th):+.1f} deg is beyond the +-{math.degrees(lim):.0f} deg limit "
+                     f"({'lever_arm.servo_angle_limit_rad' if spec.layout == 'lever_arm' else 'Table 3.1'})")
     else:
         w.append(f"no encoder channel {e.encoder_channel} on this board")
     if e.position_input_channel in ai:

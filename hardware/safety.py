@@ -93,7 +93,8 @@ class SafetyLayer:
         self.dt_s = float(dt_s)
         self.ramp_s = float(ramp_s)
         self.dry_run = bool(dry_run)
-        self.theta_limit_rad = float(spec.limits.beam_angle_rad if theta_limit_rad is None else theta_limit_rad)
+        # the angle the encoder measures: the beam's, or on the lever-arm layout the servo's
+        self.theta_limit_rad = float(spec.measured_angle_limit_rad if theta_limit_rad is None else theta_limit_rad)
         self.x_limit_m = float(spec.limits.ball_travel_m if x_limit_m is None else x_limit_m)
         self.max_step = int(encoder_step_limit_counts(spec, dt_s) if max_encoder_step_counts is None
                             else max_encoder_step_counts)

@@ -30,10 +30,12 @@ from .friction import FrictionLaw
 from .spec import RigSpec, load_spec
 
 __all__ = ["Geometry", "geometry", "build_mjcf", "build_scene", "build_all", "write_models", "main",
-           "MODEL_FILE", "SCENE_FILE", "ASSET_DIR", "HOLD_ARMATURE_KG_M2", "friction_solref",
+           "MODEL_FILE", "LEVER_MODEL_FILE", "SCENE_FILE", "ASSET_DIR", "HOLD_ARMATURE_KG_M2", "friction_solref",
            "TIMESTEP_S", "DEFAULT_PHYSICS_DT_S"]
 
 MODEL_FILE = "ballbeam.xml"
+#: the lever-arm layout's model file (Quanser's BB01, ``--spec bb01``): no scene, no meshes
+LEVER_MODEL_FILE = "bb01.xml"
 SCENE_FILE = "scene.xml"
 ASSET_DIR = "assets"
 
@@ -491,8 +493,11 @@ def build_scene(spec: RigSpec) -> str:
 
 
 def build_all(spec: RigSpec) -> dict[str, bytes]:
-    """Every generated file: relative path -> bytes (the model with friction on, the scene, the meshes)."""
+    """Every generated file: relative path -> bytes (the model with friction on, the scene, the meshes;
+    for a lever-arm spec its one model file, :data:`LEVER_MODEL_FILE`)."""
     xml, assets = build_mjcf(spec, friction=True)
+    if spec.layout == "lever_arm":
+        return {LEVER_MODEL_FILE: xml.encode("utf-8")}
     out = {MODEL_FILE: xml.encode("utf-8"), SCENE_FILE: build_scene(spec).encode("utf-8")}
     for name, data in sorted(assets.items()):
         out[f"{ASSET_DIR}/{name}"] = data

@@ -41,14 +41,19 @@ def angle_to_counts(angle_rad: float, counts_per_rev: int, sign: int = 1) -> int
     return int(math.floor(sign * angle_rad * counts_per_rev / (2.0 * math.pi) + 0.5))
 
 
-def position_to_sensor_volts(x_m: float, length_m: float, supply_V: float, gain: float = 1.0) -> float:
-    """Sensor voltage for a ball at ``x_m`` from mid-beam (eq. 6.1 with X = x + L/2)."""
-    return gain * supply_V * (0.5 - x_m / length_m)
+def position_to_sensor_volts(x_m: float, length_m: float, supply_V: float, gain: float = 1.0,
+                             centre: float = 0.5) -> float:
+    """Sensor voltage for a ball at ``x_m`` from mid-beam (eq. 6.1 with X = x + L/2); ``centre``: the
+    reading at mid-beam as a fraction of ``gain supply_V`` (``electronics.sensor_centre_fraction``:
+    1/2 on the thesis' divider, 0 on the BB01)."""
+    return gain * supply_V * (centre - x_m / length_m)
 
 
-def sensor_volts_to_position_m(v: float, length_m: float, supply_V: float, gain: float = 1.0) -> float:
-    """Ball position from mid-beam (m) from the sensor voltage (eq. 6.2 with X = x + L/2)."""
-    return length_m * (0.5 - v / (gain * supply_V))
+def sensor_volts_to_position_m(v: float, length_m: float, supply_V: float, gain: float = 1.0,
+                               centre: float = 0.5) -> float:
+    """Ball position from mid-beam (m) from the sensor voltage (eq. 6.2 with X = x + L/2); ``centre``
+    as in :func:`position_to_sensor_volts`."""
+    return length_m * (centre - v / (gain * supply_V))
 
 
 def motor_to_board_V(motor_V: float, amplifier_gain: float, polarity: int = 1) -> float:

@@ -21,13 +21,15 @@ from pathlib import Path
 from typing import Any, Mapping
 
 __all__ = ["SpecError", "RigSpec", "load_spec", "default_spec_path", "spec_to_toml", "data_path",
-           "LAYOUTS", "BUILTIN_SPECS", "LeverArm"]
+           "LAYOUTS", "BUILTIN_SPECS", "BUILTIN_FOR_LAYOUT", "LeverArm"]
 
 #: how the beam is driven: ``direct`` (the thesis' beam on the motor shaft) or ``lever_arm``
 #: (a servo arm and coupling link lift one end of a beam pivoted at the other, Quanser's BB01)
 LAYOUTS = ("direct", "lever_arm")
 #: built-in spec names accepted wherever a spec path is (``--spec bb01``)
 BUILTIN_SPECS = {"thesis": "rig_spec.toml", "default": "rig_spec.toml", "bb01": "bb01_spec.toml"}
+#: the built-in spec of each layout's rig (:attr:`RigSpec.builtin_name`)
+BUILTIN_FOR_LAYOUT = {"direct": "thesis", "lever_arm": "bb01"}
 
 
 class SpecError(ValueError):
@@ -239,6 +241,20 @@ class RigSpec:
     def rad_per_count(self) -> float:
         """Beam angle per encoder count (rad), Table F.1."""
         return 2.0 * math.pi / self.counts_per_rev
+
+    @property
+    def measured_angle_limit_rad(self) -> float:
+        """Limit of the angle the encoder measures (rad): the beam's (``limits.beam_angle_rad``) on the
+        direct layout, the servo's (``lever_arm.servo_angle_limit_rad``) on the lever-arm layout."""
+        if self.layout == "lever_arm":
+            return self.lever_arm.servo_angle_limit_rad
+        return self.limits.beam_angle_rad
+
+    @property
+    def builtin_name(self) -> str:
+        """The built-in spec of the same rig (``thesis`` for the direct layout, ``bb01`` for the lever-arm
+        one): the rig an overlay or a full spec of that layout is taken to describe."""
+        return BUILTIN_FOR_LAYOUT[self.layout]
 
     @property
     def electrical_time_constant_s(self) -> float:

@@ -182,7 +182,10 @@ def test_lever_controller_by_name(bb01):
     from ballbeam.control.presets import DesignError
     ctrl, desc = _lqr(bb01)
     assert isinstance(ctrl, la.LeverController) and desc["name"] == "lqr" and ctrl.dt_s == 0.01
-    assert _lqr(bb01, name="4.6")[1]["name"] == "lqr"        # the CLI's default means the rig's own LQR
+    with pytest.raises(DesignError, match="lqr, lqr-ee222"):   # a thesis preset is refused, naming what is there
+        _lqr(bb01, name="4.6")
+    with pytest.raises(DesignError, match="direct-drive"):
+        _lqr(bb01, name="pid")
     assert _lqr(bb01, name="lqr-ee222")[1]["model"] == "ee222"
     ctrl.reset()
     u = ctrl.step(0.0, 0.0, 0.0)
@@ -213,8 +216,7 @@ def test_cli_log_carries_theta_and_alpha(tmp_path):
         assert col in data
 
 
-@pytest.mark.parametrize("cmd", [["montecarlo"], ["design"], ["rig", "run", "--board", "virtual"],
-                                 ["regenerate-models"]])
+@pytest.mark.parametrize("cmd", [["montecarlo"]])
 def test_commands_without_the_layout_say_so_in_one_line(cmd, capsys):
     from ballbeam.tools.cli import main
     assert main([*cmd, "--spec", "bb01"]) == 2

@@ -66,15 +66,25 @@ def parse_numbers(text: str | None, what: str, *, complex_ok: bool = False):
     return tuple(out)
 
 
-def add_controller_args(p: argparse.ArgumentParser, default: str = "4.6") -> None:
-    p.add_argument("--controller", default=default, metavar="PRESET_OR_FILE",
-                   help=f"a thesis preset (4.4.1 4.4.2 4.5.1 4.5.2 4.6 5.3.1 5.4.1 5.5.1), 'pid', 'mpc', "
-                        f"'feedback-linearisation', 'sliding-mode', "
-                        f"or a design JSON written by 'ballbeam design --save' (default {default})")
+def add_controller_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--controller", default=None, metavar="PRESET_OR_FILE",
+                   help="a thesis preset (4.4.1 4.4.2 4.5.1 4.5.2 4.6 5.3.1 5.4.1 5.5.1), 'pid', 'mpc', "
+                        "'feedback-linearisation', 'sliding-mode', 'constant:V', or a design JSON written by "
+                        "'ballbeam design --save'; a lever-arm spec (bb01) takes lqr, lqr-ee222, constant:V or its "
+                        "own design JSON (default: the rig's own, 4.6 on the thesis' rig, lqr on a lever-arm spec)")
     p.add_argument("--no-anti-windup", action="store_true", help="integrate through saturation, as the thesis did")
     p.add_argument("--deadzone-comp", choices=["auto", "on", "off"], default="auto",
                    help="compensate the motor's dead zone with the Table 6.2 lookup, as the thesis' experiments "
                         "did (Sec. 6.3); auto: on where the plant has the motor's friction")
+
+
+def resolve_controller(args, spec) -> str:
+    """``args.controller``, set to the rig's default (:func:`~ballbeam.control.construct.default_controller`)
+    where none was given; call once the spec is loaded."""
+    if getattr(args, "controller", None) is None:
+        from ballbeam.control.construct import default_controller
+        args.controller = default_controller(spec)
+    return args.controller
 
 
 def controller_from_args(args, spec, dt_s: float, voltage_limit_V: float, *, plant_has_friction: bool = True,
@@ -84,6 +94,7 @@ def controller_from_args(args, spec, dt_s: float, voltage_limit_V: float, *, pla
     controller with feedforward (the lever-arm LQR)."""
     from ballbeam.control.construct import ControllerOptions, build_controller
 
+    resolve_controller(args, spec)
     opts = ControllerOptions(voltage_limit_V=voltage_limit_V, anti_windup=not getattr(args, "no_anti_windup", False),
                              deadzone_comp=getattr(args, "deadzone_comp", "off"), plant_has_friction=plant_has_friction,
                              reference=reference)

@@ -14,7 +14,8 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
         description="Compute gains on the spec's linear model. --preset reproduces a design of the thesis "
                     "(4.4.1 4.4.2 4.5.1 4.5.2 4.6 5.3.1 5.4.1 5.5.1); otherwise give --method and its "
                     "poles or weights. Convention: u = -K x - ki * integral(x - r).")
-    p.add_argument("--preset", help="thesis section of a design, e.g. 4.6")
+    p.add_argument("--preset", help="thesis section of a design, e.g. 4.6; a lever-arm spec (bb01): lqr (its "
+                                    "physical model, the default there) or lqr-ee222 (EE222's simplified model)")
     p.add_argument("--structure", choices=["state_feedback", "full_observer", "reduced_observer", "mpc",
                                             "feedback_linearisation", "sliding_mode"], default="state_feedback",
                    help="controller structure: full state feedback, a full- or reduced-order observer, MPC, "
@@ -27,8 +28,9 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
                         "unless --preset is given (the mpc, feedback_linearisation and sliding_mode structures "
                         "take none)")
     p.add_argument("--poles", help="closed-loop poles, comma separated (integral pole last), e.g. -2,-2,-5,-1,-10")
-    p.add_argument("--Q", help="LQR state weights: diagonal entries, comma separated")
-    p.add_argument("--R", type=float, help="LQR input weight")
+    p.add_argument("--Q", help="LQR state weights: diagonal entries, comma separated (a lever-arm spec: q_x[,q_i], "
+                               "the weights on x^2 and on the integral of its error, default 1800,2000)")
+    p.add_argument("--R", type=float, help="LQR input weight (a lever-arm spec: on u^2, default 5, EE222's score)")
     p.add_argument("--no-integral", action="store_true", help="no integral action")
     p.add_argument("--observer", choices=["place", "diagonal", "lqe"], help="observer gain method")
     p.add_argument("--observer-poles", help="observer poles, comma separated")
@@ -96,6 +98,9 @@ def run(args) -> int:
     from ballbeam.control.presets import design
     from ballbeam.models.spec import load_spec
 
+    if args.spec is not None and load_spec(args.spec).layout == "lever_arm":     # Quanser's BB01 (--spec bb01)
+        from ._lever import run_design
+        return run_design(args, load_spec(args.spec))
     if args.structure in ("mpc", "feedback_linearisation", "sliding_mode"):
         from ballbeam.control.nonlinear_design import design_command
         rc = design_command(args)

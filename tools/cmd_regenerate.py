@@ -12,12 +12,15 @@ from pathlib import Path
 
 
 def add_parser(subparsers, name: str) -> argparse.ArgumentParser:
-    p = subparsers.add_parser(name, help="regenerate models/ballbeam.xml, scene.xml and assets/* from the rig spec",
+    p = subparsers.add_parser(name, help="regenerate models/ballbeam.xml, scene.xml and assets/* from the rig spec "
+                                         "(models/bb01.xml for --spec bb01)",
                               description="Regenerate the MJCF model, the scene and the meshes from a rig spec "
-                                          "(or, with --check, compare them with a regeneration and write nothing).")
+                                          "(or, with --check, compare them with a regeneration and write nothing). "
+                                          "A lever-arm spec (--spec bb01) has one file, bb01.xml.")
     p.add_argument("--spec", default=None,
-                   help="rig spec file (default: the folder's rig_spec.toml: the checkout's models/rig_spec.toml "
-                        "when run from a checkout, else the installed package's)")
+                   help="rig spec file, or a built-in name (thesis, bb01: the folder's copy of that spec) (default: "
+                        "the folder's rig_spec.toml: the checkout's models/rig_spec.toml when run from a checkout, "
+                        "else the installed package's)")
     p.add_argument("--out", default=None,
                    help="models folder (default: the checkout's models/ when run from a checkout of the "
                         "repository, else the installed ballbeam.models package)")
@@ -43,7 +46,7 @@ def find_checkout(start: Path | None = None) -> Path | None:
 
 def run(args) -> int:
     from ballbeam.models import build
-    from ballbeam.models.spec import load_spec
+    from ballbeam.models.spec import BUILTIN_SPECS, load_spec
 
     from ._validate import check_args
     check_args(args)
@@ -58,6 +61,8 @@ def run(args) -> int:
     spec_path = args.spec
     if spec_path is None and (out / "rig_spec.toml").is_file():
         spec_path = out / "rig_spec.toml"
+    elif spec_path in BUILTIN_SPECS and not Path(spec_path).exists() and (out / BUILTIN_SPECS[spec_path]).is_file():
+        spec_path = out / BUILTIN_SPECS[spec_path]       # a built-in name: the folder's own copy of that spec
     spec = load_spec(spec_path)
     spec_name = spec_path if spec_path is not None else "the bundled spec"
     files = build.build_all(spec)

@@ -136,9 +136,10 @@ def _simulate(args, spec):
     from ballbeam.twin.scenario import ScenarioError
     from ballbeam.twin.sim import simulate
 
-    from ._args import controller_from_args
+    from ._args import controller_from_args, resolve_controller
     from .cmd_simulate import scenario_from_args
 
+    resolve_controller(args, spec)
     dt = args.dt if args.dt is not None else 1.0 / spec.sampling.control_rate_Hz
     sc, chain = scenario_from_args(args, spec, dt)
     vlim = args.voltage_limit if args.voltage_limit is not None else spec.motor_voltage_limit_V

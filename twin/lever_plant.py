@@ -34,6 +34,8 @@ class LeverPlant:
         The servo's friction and the armature inductance (False: the quasi-static current).
     delay_s : float
         Computation delay (a whole number of physics steps).
+    timestep_s : float, optional
+        Physics step (s), a divisor of ``dt_s``; default the MJCF's (``models.build.TIMESTEP_S``, 1 ms).
     """
 
     name = "twin"
@@ -51,6 +53,7 @@ class LeverPlant:
             raise ValueError(f"the control period {dt_s} s is not a whole number of physics steps of {h} s")
         self.n = int(round(n))
         self.dt_s = float(dt_s)
+        self.physics_dt_s = h      # the MJCF's 1 ms unless the run asks for another (--physics-dt)
         self.delay_steps = delay_substeps(delay_s, self.dt_s, self.n)
         self.ix = ix = lm.lever_indices(m)
         self.sink_m = lm.contact_sink_m(m, ix)
