@@ -50,7 +50,7 @@ from array import array
 
 from .board import Board, BoardError
 
-__all__ = ["QuanserBoard", "INSTALL_HINT", "import_quanser"]
+__all__ = ["QuanserBoard", "INSTALL_HINT", "import_quanser", "CARD_CHANNELS", "SRV02_CARD_TYPES"]
 
 INSTALL_HINT = (
     "Quanser's Python API (quanser.hardware) is not installed: it ships with QUARC (for the Q4) or the "
@@ -63,8 +63,16 @@ INSTALL_HINT = (
 #: digital outputs per card type whose watchdog needs their expiry state set too (Q-series:
 #: Quanser's watchdog documentation for the Q8 series; Q4 data sheet: 16 digital I/O)
 DIGITAL_OUTPUTS = {"q4": 16, "q8": 32, "q8_series": 32}
-#: analog outputs per card type (Q4: 4, Table F.3; Q8: 8)
-ANALOG_OUTPUTS = {"q4": 4, "q8": 8, "q8_series": 8, "q8_usb": 8, "q2_usb": 2, "qpid": 8, "qpid_e": 8}
+#: (analog inputs, analog outputs, encoders) per card type, Quanser's data sheets (Q4: 4 of each,
+#: Table F.3; the Q2-USB of an SRV02 rig: 2 of each); a spec channel beyond them is refused at open,
+#: as the card would refuse it at the first read or write
+CARD_CHANNELS = {"q4": (4, 4, 4), "q8": (8, 8, 8), "q8_series": (8, 8, 8), "q8_usb": (8, 8, 8), "q2_usb": (2, 2, 2),
+                 "qpid": (8, 8, 8), "qpid_e": (8, 8, 8)}
+#: analog outputs per card type (every one gets a watchdog expiry state)
+ANALOG_OUTPUTS = {card: n[1] for card, n in CARD_CHANNELS.items()}
+#: the cards Quanser sells with an SRV02 rig such as the BB01 (``--spec bb01 --board q2_usb``): the
+#: Quanser SDK's USB and PCIe cards (QUARC or the SDK, Windows and Linux)
+SRV02_CARD_TYPES = ("q2_usb", "q8_usb", "qpid_e")
 
 
 def import_quanser():
@@ -93,25 +101,35 @@ class QuanserBoard(Board):
     use_hardware_clock : bool
         Pace the loop by ``Clock.HARDWARE_CLOCK_0`` (if the card refuses, the loop falls back
         to the monotonic clock and says so in the log's metadata).
-    n_channels : int
-        Analog inputs and encoders ``rig check`` reads (the Q4 has 4 of each, Table F.3).
+    n_channels : int, optional
+        Analog inputs and encoders ``rig check`` reads; default the card's (:data:`CARD_CHANNELS`),
+        4 for a card type not listed there.
     """
 
     hardware_clock = True
 
     def __init__(self, spec, card_type: str = "q4", card_id: str = "0", *, samples_in_buffer: int | None = None,
-                 use_hardware_clock: bool = True, n_channels: int = 4):
+                 use_hardware_clock: bool = True, n_channels: int | None = None):
         e = spec.electronics
         self.card_type = str(card_type)
         self.card_id = str(card_id)
         self.name = f"quanser:{self.card_type}:{self.card_id}"
+        n_ai, n_ao, n_enc = CARD_CHANNELS.get(self.card_type, (None, None, None))
+        for what, field, ch, n in (("analog input", "position_input_channel", e.position_input_channel, n_ai),
+                                   ("analog output", "motor_output_channel", e.motor_output_channel, n_ao),
+                                   ("encoder", "encoder_channel", e.encoder_channel, n_enc)):
+            if n is not None and ch > n:
+                raise BoardError(f"a {self.card_type} card has {what}s 1 to {n}; the spec's electronics.{field} is {ch} "
+                                 f"({spec.source})")
+        if n_channels is not None:
+            n_ai = n_enc = int(n_channels)
+        self.n_ai, self.n_enc = int(n_ai or 4), int(n_enc or 4)
         self.encoder_channel = e.encoder_channel
         self.analog_input_channel = e.position_input_channel
         self.analog_output_channel = e.motor_output_channel
         self.samples_in_buffer = samples_in_buffer
         self.use_hardware_clock = bool(use_hardware_clock)
         self.hardware_clock = self.use_hardware_clock
-        self.n_channels = int(n_channels)
         # the API's numbering is 0-based
         self._enc = array("I", [self.encoder_channel - 1])
         self._ai = array("I", [self.analog_input_channel - 1])
@@ -315,14 +333,13 @@ class QuanserBoard(Board):
 
     def read_all(self) -> dict[str, dict[int, float]]:
         """Every analog input and encoder of the card (1-based keys, as on the terminal board)."""
-        n = self.n_channels
-        ch = array("I", range(n))
-        ai = array("d", [0.0] * n)
-        enc = array("i", [0] * n)
-        self._call("read_analog", self._hil.read_analog, ch, n, ai)
-        self._call("read_encoder", self._hil.read_encoder, ch, n, enc)
-        return {"encoder_counts": {i + 1: int(enc[i]) for i in range(n)},
-                "analog_V": {i + 1: float(ai[i]) for i in range(n)}}
+        n_ai, n_enc = self.n_ai, self.n_enc
+        ai = array("d", [0.0] * n_ai)
+        enc = array("i", [0] * n_enc)
+        self._call("read_analog", self._hil.read_analog, array("I", range(n_ai)), n_ai, ai)
+        self._call("read_encoder", self._hil.read_encoder, array("I", range(n_enc)), n_enc, enc)
+        return {"encoder_counts": {i + 1: int(enc[i]) for i in range(n_enc)},
+                "analog_V": {i + 1: float(ai[i]) for i in range(n_ai)}}
 
     def info(self) -> dict:
         return {"name": self.name, "card_type": self.card_type, "card_id": self.card_id,

@@ -26,6 +26,9 @@ It refuses what a Q4 refuses, so that the tests fail where the card would:
   the digital outputs are configured to go tristate);
 - the watchdog expires when ``watchdog_timing`` is on and no reload came within the
   timeout: the outputs take their expiry states (recorded in ``expiries``) and lock;
+- a card has the channels of its type (``FakeRig.card``: a Q2-USB two analog inputs, two
+  outputs, two encoders, as on Quanser's data sheets): a read or write of a channel it has not
+  is refused, and ``open`` of another card type than the rig's finds no card;
 - the encoder's quadrature mode (``encoder_mode``, power-up ``X1``) scales what
   ``read_encoder`` returns: the ``encoder`` values are 4X counts, so a backend that does not
   set 4X reads a quarter of them; analog output ranges are tracked (``ao_ranges``) and
@@ -81,9 +84,26 @@ class Clock(IntEnum):
 class FakeRig:
     """State, scripted readings, faults and the call record shared by every fake ``HIL``."""
 
+    #: (analog inputs, analog outputs, encoders, digital outputs, Q-series watchdog rules) of card types
+    CARDS = {"q4": (4, 4, 4, 16, True), "q8_usb": (8, 8, 8, 8, False), "q2_usb": (2, 2, 2, 8, False),
+             "qpid_e": (8, 8, 8, 56, False)}
+
+    @classmethod
+    def card(cls, card_type: str, **kw) -> "FakeRig":
+        """A rig of ``card_type``'s channels (:data:`CARDS`); ``open`` of another type finds no card."""
+        n_ai, n_ao, n_enc, n_do, q = cls.CARDS[card_type]
+        rig = cls(n_channels=max(n_ai, n_enc), n_ao=n_ao, n_do=n_do, q_series=q, **kw)
+        rig.card_type, rig.n_ai, rig.n_enc = card_type, n_ai, n_enc
+        rig.analog_in = {c: 0.0 for c in range(n_ai)}
+        rig.encoder = {c: 0 for c in range(n_enc)}
+        rig.encoder_mode = {c: EncoderQuadratureMode.X1 for c in range(n_enc)}
+        return rig
+
     def __init__(self, *, n_channels: int = 4, pace: bool = False, watchdog_supported: bool = True,
                  hardware_clock_supported: bool = True, n_ao: int = 4, n_do: int = 16, q_series: bool = True,
                  watchdog_timing: bool = False):
+        self.card_type = None        # any card type opens (FakeRig.card sets one)
+        self.n_ai = self.n_enc = n_channels
         self.calls: list[tuple[str, tuple]] = []
         self.counts: dict[str, int] = {}
         self.encoder = {c: 0 for c in range(n_channels)}
@@ -170,6 +190,8 @@ class HIL:
 
     def open(self, card_type, card_identifier):
         self._r("open", card_type, card_identifier)
+        if self.rig.card_type is not None and card_type != self.rig.card_type:
+            raise HILError(-1300, f"no {card_type} card {card_identifier} found")
         self._card = object()
         self.rig.is_open = True
 
@@ -186,27 +208,36 @@ class HIL:
         if self._card is None:
             raise HILError(-1, "card not open")
 
+    def _channels(self, what, channels, num_channels, n):
+        for i in range(num_channels):
+            if not 0 <= channels[i] < n:
+                raise HILError(-1400, f"{what} channel {channels[i]} does not exist on this card ({n} channels)")
+
     def set_encoder_counts(self, channels, num_channels, counts):
         self._r("set_encoder_counts", channels, num_channels, counts)
         self._need_open()
+        self._channels("encoder", channels, num_channels, self.rig.n_enc)
         for i in range(num_channels):
             self.rig.encoder[channels[i]] = counts[i]
 
     def read_analog(self, channels, num_channels, buffer):
         self._r("read_analog", channels, num_channels)
         self._need_open()
+        self._channels("analog input", channels, num_channels, self.rig.n_ai)
         for i in range(num_channels):
             buffer[i] = self.rig.analog_in[channels[i]]
 
     def read_encoder(self, channels, num_channels, buffer):
         self._r("read_encoder", channels, num_channels)
         self._need_open()
+        self._channels("encoder", channels, num_channels, self.rig.n_enc)
         for i in range(num_channels):
             buffer[i] = self.rig._encoder_read(channels[i])
 
     def write_analog(self, channels, num_channels, buffer):
         self._r("write_analog", channels, num_channels, buffer)
         self._need_open()
+        self._channels("analog output", channels, num_channels, self.rig.n_ao)
         if self.rig.watchdog_expired:
             raise HILError(-1100, "watchdog expired: outputs locked")
         for i in range(num_channels):
@@ -220,6 +251,8 @@ class HIL:
                 num_encoder_channels, digital_lines, num_digital_lines, other_channels, num_other_channels)
         if not self.rig.hardware_clock_supported:
             raise HILError(-2000, "no task support")
+        self._channels("analog input", analog_channels, num_analog_channels, self.rig.n_ai)
+        self._channels("encoder", encoder_channels, num_encoder_channels, self.rig.n_enc)
         return {"ai": list(analog_channels), "enc": list(encoder_channels)}
 
     def task_start(self, task, clock, frequency, num_samples):
@@ -253,12 +286,14 @@ class HIL:
     def set_encoder_quadrature_mode(self, channels, num_channels, modes):
         self._r("set_encoder_quadrature_mode", channels, num_channels, modes)
         self._need_open()
+        self._channels("encoder", channels, num_channels, self.rig.n_enc)
         for i in range(num_channels):
             self.rig.encoder_mode[channels[i]] = EncoderQuadratureMode(int(modes[i]))
 
     def set_analog_output_ranges(self, channels, num_channels, minimums, maximums):
         self._r("set_analog_output_ranges", channels, num_channels, minimums, maximums)
         self._need_open()
+        self._channels("analog output", channels, num_channels, self.rig.n_ao)
         for i in range(num_channels):
             if not (-10.0 <= minimums[i] < maximums[i] <= 10.0):
                 raise HILError(-1200, f"analog output range {minimums[i]}..{maximums[i]} V not supported")

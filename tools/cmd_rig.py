@@ -16,8 +16,8 @@ import sys
 
 from ._args import add_controller_args, add_spec_arg
 
-_BOARD_HELP = ("'virtual' (the twin behind the board interface) or a Quanser HIL card type: q4 (the rig), "
-               "q8_usb, qpid_e, q2_usb, ...")
+_BOARD_HELP = ("'virtual' (the twin behind the board interface) or a Quanser HIL card type: q4 (the thesis' rig), "
+               "q2_usb, q8_usb or qpid_e (an SRV02 rig such as --spec bb01), ...")
 
 
 def _add_board_args(p: argparse.ArgumentParser) -> None:
@@ -38,9 +38,10 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
                                    "or on the virtual rig, with the safety layer in the way of every command.")
     rs = p.add_subparsers(dest="rig_command", metavar="{run,check}")
     r = rs.add_parser("run", help="run a controller at 1 kHz through the safety layer, logging every sample",
-                      description="Run a controller on the board. Safety: the board output stays within "
-                                  "+-4.8 V (App. F.4.2); NaN/inf commands, readings beyond +-30 deg or "
-                                  "+-0.35 m (Table 3.1), encoder jumps, a missed deadline (on a real board), a board error, "
+                      description="Run a controller on the board. Safety, from the spec (at most its built-in "
+                                  "rig's without --accept-spec-limits): the board output stays within "
+                                  "+-4.8 V (App. F.4.2; bb01: 10 V); NaN/inf commands, readings beyond +-30 deg or "
+                                  "+-0.35 m (Table 3.1; bb01: the servo's 56 deg, 0.19 m), encoder jumps, a missed deadline (on a real board), a board error, "
                                   "Ctrl-C or SIGTERM write 0 V and stop. Level the beam by hand before "
                                   "starting: the encoder is zeroed at start (Sec. 6.1.2).")
     add_controller_args(r)

@@ -1,0 +1,198 @@
+"""``rig run --spec bb01``: the BB01's own hard limits, its calibration, the virtual board and the
+SRV02 rigs' Quanser cards (q2_usb, q8_usb) behind the fake ``quanser.hardware``.
+
+Reference numbers: bb01_spec.toml (Quanser's config_bb.m and config_servo.m, EE222's
+run_matlab_ball_and_beam.m), Q2-USB data sheet (two analog inputs, outputs and encoders).
+"""
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+from fake_quanser import FakeRig, install, uninstall  # noqa: E402
+
+from ballbeam.hardware import calibration as calib  # noqa: E402
+from ballbeam.hardware.board import BoardError, open_board  # noqa: E402
+from ballbeam.hardware.limits import LEVER_CEILING_FIELDS, LimitError, ceiling_spec, check_hard_limits  # noqa: E402
+from ballbeam.hardware.loop import LoopOptions, run_loop  # noqa: E402
+from ballbeam.hardware.safety import SafetyLayer  # noqa: E402
+from ballbeam.models.runlog import read_log  # noqa: E402
+from ballbeam.models.spec import load_spec  # noqa: E402
+from ballbeam.tools.cli import main  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def bb01():
+    return load_spec("bb01")
+
+
+@pytest.fixture
+def q2(request):
+    rig = FakeRig.card("q2_usb")
+    install(rig)
+    yield rig
+    uninstall()
+
+
+# --- hard limits: the same rig's built-in spec is the ceiling ---------------------------------
+def test_bb01_is_within_its_own_limits_and_they_are_its_own(bb01):
+    lim = check_hard_limits(bb01, watchdog_timeout_s=0.1)
+    e = bb01.electronics
+    assert ceiling_spec(bb01).source == bb01.source and lim.ceiling == "bb01"
+    assert lim.board_command_limit_V == e.board_command_limit_V
+    assert lim.motor_command_limit_V == pytest.approx(e.board_command_limit_V * e.amplifier_gain)
+    assert lim.motor_command_limit_V <= bb01.motor.rated_voltage_V
+    assert lim.servo_angle_rad == bb01.lever_arm.servo_angle_limit_rad and not lim.widened
+    assert "servo +-56.0 deg" in lim.describe()
+    # against the thesis' rig the BB01 would widen (10 V > 4.8 V), and x gain 5 would be 50 V: a layout mismatch
+    with pytest.raises(LimitError, match="lever_arm rig's limits"):
+        check_hard_limits(bb01, watchdog_timeout_s=0.1, default=load_spec())
+
+
+@pytest.mark.parametrize("field", ["electronics.board_command_limit_V", "limits.beam_angle_rad",
+                                   "motor.peak_current_A", *LEVER_CEILING_FIELDS])
+def test_widening_a_bb01_limit_needs_the_acknowledgement(bb01, field):
+    v = bb01.value(field)
+    tighter = bb01.with_values({field: v * 0.9})
+    check_hard_limits(tighter, watchdog_timeout_s=0.1)
+    if field == "electronics.board_command_limit_V":      # 11 V: beyond the rated 10 V even with the acknowledgement
+        wider = bb01.with_values({field: v * 1.1, "electronics.board_ao_range_V": 12.0})
+    else:
+        wider = bb01.with_values({field: v * 1.1})
+    with pytest.raises(LimitError, match=field.replace(".", r"\.")):
+        check_hard_limits(wider, watchdog_timeout_s=0.1)
+    if field != "electronics.board_command_limit_V":
+        assert field in check_hard_limits(wider, watchdog_timeout_s=0.1, accept=True).widened[0]
+
+
+def test_board_times_gain_stays_within_the_bb01_motor(bb01):
+    # a gain of 2.5 on the BB01's 10 V board limit is 25 V on a motor rated 10 V: refused even when accepted
+    loud = bb01.with_values({"electronics.amplifier_gain": 2.5})
+    with pytest.raises(LimitError, match="rated 10 V"):
+        check_hard_limits(loud, watchdog_timeout_s=0.1, accept=True)
+    # a lower gain does not open room: the check uses the larger of the built-in's gain (1) and the spec's
+    quiet = bb01.with_values({"electronics.amplifier_gain": 0.5, "motor.rated_voltage_V": 8.0})
+    with pytest.raises(LimitError, match="x amplifier gain 1 ="):
+        check_hard_limits(quiet, watchdog_timeout_s=0.1, accept=True)
+
+
+def test_an_overlay_of_bb01_is_checked_against_bb01(tmp_path):
+    p = tmp_path / "mine.toml"
+    p.write_text('[overlay]\nbase = "bb01"\n\n[limits]\nball_travel_m = 0.15\n', encoding="utf-8")
+    spec = load_spec(p)
+    lim = check_hard_limits(spec, watchdog_timeout_s=0.1)
+    assert lim.ceiling == "bb01" and lim.ball_travel_m == 0.15
+
+
+# --- calibration and safety on the lever layout ------------------------------------------------
+def test_bb01_calibration_is_k_bs_and_the_load_encoder(bb01):
+    cal = calib.calibration_from_spec(bb01)
+    L = bb01.beam.length_m
+    for v in (-5.0, 0.0, 2.5):
+        assert calib.volts_to_x_m(cal, v) == pytest.approx(-L / 10 * v)       # config_bb.m:45, K_BS = -L/10 m/V
+    assert calib.counts_to_theta_rad(cal, 4096) == pytest.approx(2 * math.pi)   # 4 x 1024 counts on the load shaft
+
+
+def test_the_safety_layer_limits_the_servo_angle(bb01):
+    sl = SafetyLayer(bb01, 0.01)
+    lim = bb01.lever_arm.servo_angle_limit_rad
+    assert sl.theta_limit_rad == lim
+    assert sl.check(0, 0.0, 0.0, 0.9 * lim)
+    assert sl.check(0, 0.0, 0.0, 1.01 * lim) is False and sl.reason == "beam_limit"
+
+
+# --- rig run on the virtual board --------------------------------------------------------------
+def test_virtual_rig_reproduces_the_bb01_twin_run(bb01):
+    """The lever-arm LQR on the virtual BB01 and in simulate() gives the same run, sample for sample."""
+    from ballbeam.control.construct import ControllerOptions, build_controller
+    from ballbeam.twin.scenario import Reference, Scenario
+    from ballbeam.twin.sim import simulate
+    from ballbeam.twin.virtual import VirtualBoard
+
+    dt, T = 1.0 / bb01.sampling.control_rate_Hz, 2.0
+    ref = Reference(amplitude=0.05)
+    ctrl, _ = build_controller("lqr", bb01, dt, ControllerOptions(voltage_limit_V=bb01.motor_voltage_limit_V))
+    sim = simulate(bb01, ctrl, Scenario(duration_s=T, reference=ref), seed=2)
+    b = VirtualBoard(bb01, dt, seed=2, noise_samples=int(T / dt))
+    r = run_loop(b, ctrl, bb01, reference_m=sim.data["reference"],
+                 options=LoopOptions(realtime=False, ramp_s=0.0, handle_signals=False))
+    assert r.completed and r.samples == int(T / dt)
+    for col in ("x", "theta", "u", "raw_counts", "raw_ai_V"):
+        np.testing.assert_array_equal(r.data[col], sim.data[col], err_msg=col)
+    assert np.max(np.abs(r.data["theta"])) > 0.05 and r.data["x"].max() > 0.8 * 0.05   # the servo moved the ball up to r
+
+
+def test_cli_rig_run_bb01_virtual(tmp_path, capsys):
+    log = tmp_path / "bb.csv"
+    rc = main(["rig", "run", "--spec", "bb01", "--board", "virtual", "--duration", "1", "--reference", "0.05",
+               "--log", str(log), "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 0 and out["controller"] == "lqr" and out["samples"] == 100     # 100 Hz, EE222's dt
+    meta, data = read_log(log)
+    assert meta["limits_in_force"]["ceiling"] == "bb01" and meta["controller"]["structure"] == "lever_lqr"
+    assert "theta" in data and np.all(np.abs(data["theta"]) < load_spec("bb01").lever_arm.servo_angle_limit_rad)
+
+
+def test_cli_rig_run_bb01_refuses_a_thesis_preset_in_one_line(capsys):
+    assert main(["rig", "run", "--spec", "bb01", "--controller", "4.6", "--no-log", "--reference", "0.05"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "lqr, lqr-ee222" in err
+
+
+# --- rig run on the SRV02 rigs' Quanser cards ---------------------------------------------------
+def test_bb01_runs_on_a_q2_usb(q2, tmp_path, capsys):
+    log = tmp_path / "q2.csv"
+    rc = main(["rig", "run", "--spec", "bb01", "--board", "q2_usb", "--duration", "0.3", "--reference", "0.0",
+               "--log", str(log), "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 0 and out["samples"] == 30 and out["board"] == "quanser:q2_usb:0"
+    names = q2.names()
+    assert q2.calls[0] == ("open", ("q2_usb", "0")) and names[-1] == "close" and q2.writes[-1] == 0.0
+    # both analog outputs get a 0 V expiry state; the rig's channels are the card's first (0-based 0)
+    assert set(q2.analog_expiry) == {0, 1}
+    assert {tuple(c[1][0]) for c in q2.calls if c[0] == "write_analog"} == {(0,)}
+    meta, _ = read_log(log)
+    assert meta["board"]["card_type"] == "q2_usb"
+
+
+def test_bb01_opens_the_q8_usb_it_names(tmp_path, capsys):
+    rig = FakeRig.card("q8_usb")
+    install(rig)
+    try:
+        assert main(["rig", "run", "--spec", "bb01", "--board", "q8_usb", "--card-id", "1", "--dry-run",
+                     "--duration", "0.1", "--reference", "0.0", "--no-log"]) == 0
+        assert rig.calls[0] == ("open", ("q8_usb", "1")) and all(v == 0.0 for v in rig.writes)
+        capsys.readouterr()
+        # the fake has no q2_usb attached: opening one is the card's own refusal, one line
+        assert main(["rig", "check", "--spec", "bb01", "--board", "q2_usb", "--samples", "2"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "\n" not in err and "no q2_usb card" in err
+    finally:
+        uninstall()
+
+
+def test_the_thesis_wiring_does_not_fit_a_q2_usb(q2, capsys):
+    """The thesis' rig reads its encoder on channel 4: a Q2-USB has two. One line before anything opens."""
+    assert main(["rig", "run", "--board", "q2_usb", "--duration", "0.1", "--no-log"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "encoders 1 to 2" in err and "encoder_channel is 4" in err
+    assert "open" not in q2.names()
+    with pytest.raises(BoardError, match="encoders 1 to 2"):
+        open_board("q2_usb", load_spec())
+
+
+def test_check_reads_the_q2_usbs_two_channels(q2, capsys):
+    L = load_spec("bb01").beam.length_m
+    q2.analog_in.update({0: -1.0, 1: 3.0})
+    q2.encoder.update({0: 400})
+    assert main(["rig", "check", "--spec", "bb01", "--board", "q2_usb", "--samples", "3", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert set(rep["analog_V"]) == {"1", "2"} and set(rep["encoder_counts"]) == {"1", "2"}
+    assert rep["x_m"] == pytest.approx(L / 10) and not rep["warnings"]
+    # 400 4X counts read in the 4X mode the backend sets: 400 x 2 pi / 4096 rad
+    assert rep["theta_deg"] == pytest.approx(math.degrees(400 * 2 * math.pi / 4096))
