@@ -92,7 +92,7 @@ def run_design(args, spec) -> int:
 
 
 #: the commands that know the lever-arm layout so far
-LEVER_COMMANDS = ("simulate", "validate-linearisation", "render", "rig", "design", "regenerate-models")
+LEVER_COMMANDS = ("simulate", "validate-linearisation", "render", "rig", "design", "regenerate-models", "identify")
 
 
 def require_supported(args) -> None:

@@ -14,9 +14,10 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
                     "with columns t, u, x, theta (and e, the excitation, for closed-loop runs). Prints the "
                     "estimates with standard errors and the fit per output (Ch. 5's definition).")
     p.add_argument("log", metavar="LOG.csv", help="run log (ballbeam format) or CSV with t,u,x,theta[,e]")
-    p.add_argument("--method", choices=["grey", "structured", "black"], default="grey",
+    p.add_argument("--method", choices=["grey", "structured", "black"], default=None,
                    help="grey box (physical parameters), structured state space (free entries) or black box "
-                        "(subspace start, prediction-error refinement)")
+                        "(subspace start, prediction-error refinement) (default: grey; structured on a lever-arm "
+                        "spec such as bb01, which has no grey box yet)")
     p.add_argument("--feedback", metavar="K1,K2,K3,K4",
                    help="state-feedback gain of the run, u = -K x + e (standard order); the fit is then a "
                         "closed-loop simulation from e")
@@ -41,9 +42,9 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
                    help="the signal chain between plant and controller (position sensor low-pass, command "
                         "path): spec (the spec's electronics), none, or auto (default: the elements a twin log's "
                         "meta says were on, the spec's for a rig log, none for a plain CSV)")
-    p.add_argument("--ball-model", choices=["exact", "linear"], default="exact",
-                   help="the ball row's kinematics: exact (rf x'' = g sin theta + x theta'^2 - c theta''; default) "
-                        "or linear")
+    p.add_argument("--ball-model", choices=["exact", "linear"], default=None,
+                   help="the ball row's kinematics: exact (rf x'' = g sin theta + x theta'^2 - c theta'') or linear "
+                        "(default: exact, linear on a lever-arm spec such as bb01)")
     p.add_argument("--noise", choices=["auto", "armax", "oe"], default="auto",
                    help="disturbance model: auto (output error for the ball, estimated for the beam; default), "
                         "armax (estimated for both) or oe (output error)")
@@ -73,6 +74,19 @@ def _fixed(items, friction: bool = False):
         except ValueError:
             raise IdentificationError(f"--fix {k}: {v!r} is not a number") from None
     return out
+
+
+def _require_lever_args(args, spec) -> None:
+    """A lever-arm spec (bb01): structured or black box (the default structured); what needs the thesis'
+    grey box (its parameters, --fix, --friction, --write-spec's spec fields) is refused in one line."""
+    from ballbeam.control.identify import IdentificationError
+    if args.method is None:
+        args.method = "structured"
+    for flag, given in (("--fix", bool(args.fix)), ("--friction", args.friction), ("--write-spec", args.write_spec)):
+        if given:
+            raise IdentificationError(f"{flag} needs the grey box's parameters, which are the thesis' direct-drive "
+                                      f"beam's; a lever-arm spec ({spec.source}) is identified with --method "
+                                      f"structured or black")
 
 
 def _chain(mode, meta, spec):
@@ -121,6 +135,10 @@ def run(args) -> int:
     from ballbeam.models.spec import load_spec
 
     spec = load_spec(args.spec)
+    if spec.layout == "lever_arm":
+        _require_lever_args(args, spec)
+    elif args.method is None:
+        args.method = "grey"
     K = parse_numbers(args.feedback, "--feedback")
     if args.friction and args.method != "grey":
         from .cli import UserError
@@ -169,6 +187,13 @@ def run(args) -> int:
     for k in ("A[1,2]", "A[3,0]", "A[3,3]", "B[3]"):
         se = res.stderr.get(k)
         print(f"    {k:7s} {res.entry(k):12.6g}" + (f" +- {se:.3g}" if se is not None else ""))
+    if spec.layout == "lever_arm":
+        from ballbeam.control.lever_arm import physical_model
+        ref = physical_model(spec)
+        print("  the spec's lever-arm model (control.lever_arm.physical_model) for comparison:")
+        for k, (i, j) in (("A[1,2]", (1, 2)), ("A[3,3]", (3, 3))):
+            print(f"    {k:7s} {ref.A[i, j]:12.6g}")
+        print(f"    B[3]    {ref.B[3, 0]:12.6g}")
     if "coupling_length_m" in res.parameters:
         print("  (coupling_length_m c: x'' = (g theta - c theta'')/rf; no spec field, not written to --write-spec)")
     print(f"  fit ({res.fit_kind}): x {res.fit_percent['x']:.1f} %, theta {res.fit_percent['theta']:.1f} %")

@@ -289,11 +289,22 @@ def _svf_estimate(data: IdData, cutoff_Hz: tuple[float, float] = (5.0, 20.0)) ->
     return A, B
 
 
-def _structured(data: IdData, spec, noise, skip, A0=None, B0=None, names=None, starts=None):
+def _start(spec) -> tuple[np.ndarray, np.ndarray]:
+    """The spec's analytic (A, B): the thesis' physical model, or the lever-arm layout's
+    (:func:`~ballbeam.control.lever_arm.physical_model`, state ``[x, x_dot, theta, theta_dot]`` with theta
+    the servo's angle)."""
+    if getattr(spec, "layout", "direct") == "lever_arm":
+        from ballbeam.control.lever_arm import physical_model
+        lm = physical_model(spec)
+        return lm.A, lm.B.ravel()
     from ballbeam.control.linear import PHYSICAL, matrices
+    A0, B0m, _, _ = matrices(spec, PHYSICAL)
+    return A0, B0m.ravel()
+
+
+def _structured(data: IdData, spec, noise, skip, A0=None, B0=None, names=None, starts=None):
     if A0 is None:
-        A0, B0m, _, _ = matrices(spec, PHYSICAL)
-        B0 = B0m.ravel()
+        A0, B0 = _start(spec)
     names = names or _entry_names_free()
     values, stderr, det = _fit_entries(data, np.array(A0, float), np.array(B0, float).ravel(), names, noise, skip,
                                        starts=starts)
@@ -381,10 +392,20 @@ def _subspace_physical(inp, out, order, closed, feedback, dtq):
     return A_sub, B_sub, sv
 
 
+def _require_lever_method(method: str, ball_model: str | None) -> None:
+    """IdentificationError (one line) for what the lever-arm layout has no model of yet."""
+    if method == "grey":
+        raise IdentificationError("the grey box's parameters (rf, J_bm, K/R, b, c) are the thesis' direct-drive "
+                                  "beam's; a lever-arm spec (bb01) is identified with --method structured or black")
+    if ball_model == "exact":
+        raise IdentificationError("the exact ball row (sin theta + x theta'^2/g) is the direct-drive beam's; on a "
+                                  "lever-arm spec the ball sees the beam's angle through the lever: --ball-model linear")
+
+
 def identify(t, u, x, theta, e=None, *, method: str = "grey", feedback=None, controller=None,
              reference=None, spec=None, fixed: Mapping[str, float] | None = None,
              noise: str = "auto", skip_s: float = 0.0, chain: LoopChain | None = None,
-             ball_model: str = "exact", friction: bool = False) -> IdentificationResult:
+             ball_model: str | None = None, friction: bool = False) -> IdentificationResult:
     """Identify the plant from one run.
 
     Parameters
@@ -421,8 +442,9 @@ def identify(t, u, x, theta, e=None, *, method: str = "grey", feedback=None, con
         closed-loop simulation with ``controller`` has the sensor filter and the command
         path. None (default): the plant's outputs are logged directly, as in the thesis'
         Simulink loop.
-    ball_model : "exact" or "linear"
-        The ball block's angle input: the rolling ball's exact kinematics (default), i.e. the
+    ball_model : "exact", "linear" or None
+        None (default): exact on the direct layout, linear on the lever-arm one (whose ball sees the
+        beam's angle through the lever, not the measured servo angle's sine). The ball block's angle input: the rolling ball's exact kinematics (default), i.e. the
         grey box's ``rf x'' = g sin(theta) + x theta'^2 - c theta''`` and, for the structured
         and black box, ``sin(theta) + x theta'^2 / g`` in place of theta in the ball row (the
         reported model is the linearisation either way), or the linear
@@ -449,6 +471,14 @@ def identify(t, u, x, theta, e=None, *, method: str = "grey", feedback=None, con
     t0 = time.perf_counter()
     if method not in ("grey", "structured", "black"):
         raise IdentificationError(f"unknown method {method!r}: use grey, structured or black")
+    if spec is None:
+        from ballbeam.models.spec import load_spec
+        spec = load_spec()
+    lever = getattr(spec, "layout", "direct") == "lever_arm"
+    if lever:
+        _require_lever_method(method, ball_model)
+    if ball_model is None:
+        ball_model = "linear" if lever else "exact"
     if ball_model not in ("exact", "linear"):
         raise IdentificationError(f"unknown ball model {ball_model!r}: use exact or linear")
     if noise not in ("auto", "armax", "oe"):
@@ -461,9 +491,6 @@ def identify(t, u, x, theta, e=None, *, method: str = "grey", feedback=None, con
         if data.e is None:
             raise IdentificationError("feedback given but no excitation e: closed-loop identification needs e")
         feedback = K
-    if spec is None:
-        from ballbeam.models.spec import load_spec
-        spec = load_spec()
     skip = int(round(skip_s / data.dt_s))
     if ball_model == "exact":
         data = replace(data, theta_ball=_effective_angle(data, spec.environment.gravity_m_s2))
