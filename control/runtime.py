@@ -332,6 +332,15 @@ class CascadeGains:
     theta_ref_max_rad: float
 
 
+def angle_loop_gain(a: float, b: float, pole_rad_s: float) -> float:
+    """The P gain (V/rad) of ``V = -kp theta`` on ``theta'' = a theta' + b V`` whose slow root is at
+    ``-pole_rad_s`` (characteristic polynomial ``s^2 - a s + b kp``): ``kp = p (-a - p) / b``."""
+    p = pole_rad_s
+    if not 0 < p < -a:
+        raise ValueError(f"inner_pole_rad_s must lie in (0, {-a:.1f})")
+    return p * (-a - p) / b
+
+
 def design_cascade(spec: RigSpec, *, inner_pole_rad_s: float = 10.0, outer_bandwidth_rad_s: float = 1.5,
                    outer_damping: float = 0.8, integral_time_s: float = 8.0,
                    variant: ModelVariant = PHYSICAL) -> CascadeGains:
@@ -344,11 +353,8 @@ def design_cascade(spec: RigSpec, *, inner_pole_rad_s: float = 10.0, outer_bandw
     ``outer_damping``; the integral acts with time constant ``integral_time_s``.
     """
     A, B, _, _ = matrices(spec, variant)
-    a, b, c = A[3, 3], B[3, 0], A[1, 2]
-    p = inner_pole_rad_s
-    if not 0 < p < -a:
-        raise ValueError(f"inner_pole_rad_s must lie in (0, {-a:.1f})")
-    kp_i = p * (-a - p) / b
+    c = A[1, 2]
+    kp_i = angle_loop_gain(A[3, 3], B[3, 0], inner_pole_rad_s)
     w, z = outer_bandwidth_rad_s, outer_damping
     kp = w * w / c
     kd = 2 * z * w / c

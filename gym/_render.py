@@ -46,11 +46,12 @@ class HumanViewer:
         import mujoco
         import mujoco.viewer
         from ballbeam.models import model as mm
+        from ballbeam.twin.render import Poser
 
-        self._mj, self._mm = mujoco, mm
+        self._mj = mujoco
         self.model = mm.load_model(spec, scene=True)
         self.data = mujoco.MjData(self.model)
-        self._sink = mm.contact_sink_m(self.model)
+        self._poser = Poser(self.model)     # the thesis' beam, or a lever-arm rig's linkage
         self._v = mujoco.viewer.launch_passive(self.model, self.data)
         self._anchor = None
 
@@ -61,8 +62,7 @@ class HumanViewer:
         if not v.is_running():      # the user closed the window
             return
         with v.lock():
-            self._mm.place_ball(self.model, self.data, x_m, theta_rad, voltage_V=motor_V, sink_m=self._sink)
-            self._mm.set_reference_marker(self.model, self.data, reference_m)
+            self._poser.pose(self.data, x_m, theta_rad, reference_m, motor_V)
             self._mj.mj_kinematics(self.model, self.data)
         now = time.perf_counter()
         if self._anchor is None or t_s == 0.0:

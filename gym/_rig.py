@@ -6,7 +6,7 @@ import math
 
 from ._twin import RateFilter
 
-__all__ = ["RigLink", "levelling_gain_V_per_rad"]
+__all__ = ["RigLink", "levelling_gain_V_per_rad", "levelling_offset_V"]
 
 
 class RigLink:
@@ -136,6 +136,24 @@ class RigLink:
 
 def levelling_gain_V_per_rad(spec) -> float:
     """The gain that holds the beam level between rig episodes: the PID cascade's inner
-    beam-angle P loop (``control.runtime.design_cascade``, its slow pole at 10 rad/s)."""
-    from ballbeam.control.runtime import design_cascade
-    return float(design_cascade(spec).kp_inner)
+    beam-angle P loop (``control.runtime.design_cascade``, its slow pole at 10 rad/s); on a lever-arm
+    spec the same pole on the servo row of its model (``control.lever_arm.physical_model``)."""
+    from ballbeam.control.runtime import angle_loop_gain, design_cascade
+    if spec.layout == "lever_arm":
+        from ballbeam.control.lever_arm import physical_model
+        lm = physical_model(spec)
+        return float(angle_loop_gain(lm.A[3, 3], lm.B[3, 0], LEVEL_POLE_RAD_S))
+    return float(design_cascade(spec, inner_pole_rad_s=LEVEL_POLE_RAD_S).kp_inner)
+
+
+def levelling_offset_V(spec) -> float:
+    """The motor voltage that holds the level beam with nothing moving: 0 on the thesis' balanced beam,
+    gravity's torque through the lever on a lever-arm rig (``control.lever_arm.hold_voltage_V``)."""
+    if spec.layout == "lever_arm":
+        from ballbeam.control.lever_arm import hold_voltage_V
+        return float(hold_voltage_V(spec))
+    return 0.0
+
+
+#: the levelling loop's slow pole (rad/s): the cascade's inner loop's default
+LEVEL_POLE_RAD_S = 10.0

@@ -43,6 +43,7 @@ class BallBeamEnv(gym.Env):
         o = options_from_kwargs(options, kwargs)
         spec = B.load_spec(o.spec)
         dt = B.inner_dt_s(spec)
+        o = o.for_travel(spec.limits.ball_travel_m)   # the default references for this rig
         o.validate(spec.limits.ball_travel_m, dt)
         if render_mode not in (None, "rgb_array", "human"):
             raise ValueError(f"render_mode={render_mode!r}: None, 'rgb_array' or 'human'")
@@ -55,7 +56,7 @@ class BallBeamEnv(gym.Env):
         self.observation_space = observation_space(spec, dt)
         self.twin = B.ScalarTwin(spec, dt, friction=o.friction, inductance=o.inductance, noise=o.noise)
         self.physics_step_s = float(self.twin.model.opt.timestep)
-        self.theta_limit_rad = float(spec.limits.beam_angle_rad)
+        self.theta_limit_rad = float(spec.measured_angle_limit_rad)   # the beam's, or a lever-arm servo's
         self.travel_m = float(spec.limits.ball_travel_m)
         self._renderer = None
         self._viewer = None

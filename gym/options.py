@@ -57,6 +57,12 @@ class Randomisation:
         return tuple(self.delay_s) != (0.0, 0.0)
 
 
+#: the thesis' ball travel (Table 3.1, m): the default references are for it
+THESIS_TRAVEL_M = 0.35
+#: the default references on the thesis' rig (m); a rig of a shorter travel gets the same fractions of it
+DEFAULT_REFERENCES_M = {"reference_m": 0.2, "reference_range_m": 0.25}
+
+
 @dataclass(frozen=True)
 class EnvOptions:
     """What an episode of ``ballbeam/BallBeam-v0`` (and the rig env) is.
@@ -72,7 +78,9 @@ class EnvOptions:
     reference : "fixed", "random_step" or "square"
         ``fixed``: a step at t = 0 to ``reference_m``; ``random_step``: a step at t = 0 to a target
         drawn uniformly from +-``reference_range_m`` each episode; ``square``: +-``reference_m``
-        with period ``square_period_s``, starting high.
+        with period ``square_period_s``, starting high. ``reference_m`` and ``reference_range_m``
+        None (default): 0.2 m and 0.25 m on the thesis' rig, the same fractions of a shorter
+        travel on another (bb01: 0.109 m and 0.136 m of its 0.19 m), :meth:`for_travel`.
     x0_range_m : float
         The ball starts at rest at a position drawn uniformly from +-this (0: at the pivot).
     friction, inductance : bool
@@ -96,8 +104,8 @@ class EnvOptions:
     env_step_s: float = 0.01
     duration_s: float = 20.0
     reference: Literal["fixed", "random_step", "square"] = "fixed"
-    reference_m: float = 0.2
-    reference_range_m: float = 0.25
+    reference_m: float | None = None
+    reference_range_m: float | None = None
     square_period_s: float = 10.0
     x0_range_m: float = 0.0
     friction: bool = True
@@ -111,6 +119,12 @@ class EnvOptions:
     render_size: tuple[int, int] = (640, 480)
     camera: str = "three_quarter"
 
+    def for_travel(self, travel_m: float) -> "EnvOptions":
+        """The options with the default references (None) set for a rig of ``travel_m``: the thesis'
+        0.2 m and 0.25 m (:data:`DEFAULT_REFERENCES_M`) times ``min(1, travel_m / 0.35 m)``."""
+        k = min(1.0, float(travel_m) / THESIS_TRAVEL_M)
+        return replace(self, **{name: v * k for name, v in DEFAULT_REFERENCES_M.items() if getattr(self, name) is None})
+
     def validate(self, travel_m: float, inner_dt_s: float) -> None:
         """Raise ValueError with one line for an impossible option."""
         n = self.env_step_s / inner_dt_s
@@ -120,8 +134,9 @@ class EnvOptions:
             raise ValueError(f"duration_s={self.duration_s} must be at least one env step")
         if self.reference not in REFERENCE_KINDS:
             raise ValueError(f"reference={self.reference!r}: one of {', '.join(REFERENCE_KINDS)}")
+        resolved = self.for_travel(travel_m)
         for name in ("reference_m", "reference_range_m", "x0_range_m"):
-            v = getattr(self, name)
+            v = getattr(resolved, name)
             if not (math.isfinite(v) and abs(v) < travel_m):
                 raise ValueError(f"{name}={v} is beyond the ball's travel of +-{travel_m} m")
         if self.reference == "square" and not self.square_period_s > 0:

@@ -127,6 +127,7 @@ class BallBeamRigEnv(gym.Env):
             raise ValueError(f"render_mode={render_mode!r}: None or 'rgb_array'")
         spec = B.load_spec(o.spec)
         dt = B.inner_dt_s(spec)
+        o = o.for_travel(spec.limits.ball_travel_m)   # the default references for this rig
         o.validate(spec.limits.ball_travel_m, dt)
         if not (ro.level_s >= ro.ramp_s >= 0):
             raise ValueError("level_s must be at least ramp_s, and ramp_s non-negative")
@@ -146,6 +147,7 @@ class BallBeamRigEnv(gym.Env):
         self._signals = _SignalGuard(self) if ro.handle_signals else None
         self._in_step = False
         self.k_level = B.levelling_gain_V_per_rad(spec)
+        self.u_level = B.levelling_offset_V(spec)
         self._renderer = None
         self.steps = 0
         self.sample_index = 0
@@ -170,7 +172,7 @@ class BallBeamRigEnv(gym.Env):
         obs = self._last
         for k in range(n_max):
             th = obs[2]
-            u = -self.k_level * th if math.isfinite(th) else 0.0
+            u = self.u_level - self.k_level * th if math.isfinite(th) else 0.0
             self._board_V = link.send(u, math.nan)
             obs = link.observe()
             if link.tripped:

@@ -50,7 +50,12 @@ class BallBeamVectorEnv(VectorEnv):
             raise ValueError("the episode length is the option duration_s")
         o = options_from_kwargs(options, kwargs)
         spec = B.load_spec(o.spec)
+        if spec.layout != "direct":   # BatchTwin places and reads the thesis' beam (models.model) only so far
+            raise ValueError(f"the vector env (mujoco.batch) runs the thesis' direct-drive rig only so far, not the "
+                             f"{spec.layout} layout of {spec.source}; make single envs, "
+                             f"gym.make('ballbeam/BallBeam-v0', spec=...), or gymnasium's sync vectorization")
         dt = B.inner_dt_s(spec)
+        o = o.for_travel(spec.limits.ball_travel_m)   # the default references for this rig
         o.validate(spec.limits.ball_travel_m, dt)
         self.num_envs = n = int(num_envs)
         if n < 1:
@@ -66,7 +71,7 @@ class BallBeamVectorEnv(VectorEnv):
         self.twin = B.BatchTwin(spec, dt, n, self.max_steps * self.ticks_per_step + 1, friction=o.friction,
                                 inductance=o.inductance, noise=o.noise, nthread=nthread)
         self.physics_step_s = float(self.twin.model.opt.timestep)
-        self.theta_limit_rad = float(spec.limits.beam_angle_rad)
+        self.theta_limit_rad = float(spec.measured_angle_limit_rad)   # the beam's, or a lever-arm servo's
         self.travel_m = float(spec.limits.ball_travel_m)
         self._rngs = [seeding.np_random(None)[0] for _ in range(n)]
         self.targets = np.zeros(n)

@@ -51,6 +51,12 @@ class LeverIndices:
     beam_end_m: float        # pivot to the link's joint on the beam
     half_length_m: float
 
+    @property
+    def hinge_dof(self) -> int:
+        """The motor's degree of freedom, as :class:`ballbeam.models.model.Indices` names the thesis' hinge:
+        here the servo's (its armature Jeq, damping and friction), for code that scales the motor's terms."""
+        return self.servo_dof
+
 
 def lever_indices(model: mujoco.MjModel) -> LeverIndices:
     def jid(n):

@@ -38,7 +38,7 @@ import numpy as np
 from .gl import check_gl, gl_backend, import_mujoco, open_context, reason
 from .trajectory import RenderError, Trajectory, frame_times
 
-__all__ = ["RenderError", "Quality", "QUALITY", "Trajectory", "frame_times", "gl_backend", "import_mujoco", "check_gl",
+__all__ = ["Poser", "RenderError", "Quality", "QUALITY", "Trajectory", "frame_times", "gl_backend", "import_mujoco", "check_gl",
            "OffscreenRenderer", "render_frames", "render_video", "RenderResult", "CAMERAS", "STEREO_IPD_M",
            "STEREO_NAME_TAGS", "stereo_name"]
 
@@ -94,6 +94,49 @@ QUALITY: dict[str, Quality] = {
     "good": Quality(shadows=True, shadowsize=1024, samples=2, reflection=False),
     "best": Quality(shadows=True, shadowsize=2048, samples=4, reflection=True),
 }
+
+
+
+class Poser:
+    """Poses a model's data at a rig state: the ball at ``x_m`` on the beam at ``theta_rad`` (the measured angle:
+    the beam's, or on a lever-arm model, joint ``servo``, the servo's, with the linkage closed) and the
+    reference marker; the one posing of :class:`OffscreenRenderer` and the Gymnasium env's viewer."""
+
+    def __init__(self, model):
+        import mujoco
+        from ballbeam.models import model as mm
+
+        self._mj, self._mm, self.model = mujoco, mm, model
+        self.lever = None
+        if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "servo") >= 0:
+            from ballbeam.models import lever_model as lm
+            self.lever = (lm, lm.lever_indices(model))
+            self._sink = lm.contact_sink_m(model, self.lever[1])
+        else:
+            self._sink = mm.contact_sink_m(model)
+
+    def pose(self, data, x_m: float, theta_rad: float, reference_m: float, voltage_V: float) -> None:
+        """Set ``data`` to the rig with the ball at ``x_m`` on the beam at ``theta_rad``, marker at the reference."""
+        mm, mj = self._mm, self._mj
+        if self.lever is not None:
+            lm, ix = self.lever
+            lm.place(self.model, data, ix, x_m, theta_rad, voltage=float(np.clip(voltage_V, -1e3, 1e3)),
+                     sink_m=self._sink)
+        else:
+            mm.place_ball(self.model, data, x_m, theta_rad, voltage_V=float(np.clip(voltage_V, -1e3, 1e3)),
+                          sink_m=self._sink)
+        if math.isfinite(reference_m) and self.lever is not None:
+            # the beam's frame is at its pivot, the -x end: the marker 2 cm over the ball's centre line
+            body = mj.mj_name2id(self.model, mj.mjtObj.mjOBJ_BODY, "reference")
+            rot = data.xmat[ix.beam_body].reshape(3, 3)
+            z0 = float(self.model.body_pos[ix.ball_body][2]) - float(ix.pivot[1])
+            data.mocap_pos[self.model.body_mocapid[body]] = data.xpos[ix.beam_body] + rot @ np.array(
+                [reference_m + ix.half_length_m, 0.0, z0 + 0.02])
+        elif math.isfinite(reference_m):
+            mm.set_reference_marker(self.model, data, reference_m)
+        else:   # no reference: park the marker out of sight, under the floor
+            body = mj.mj_name2id(self.model, mj.mjtObj.mjOBJ_BODY, "reference")
+            data.mocap_pos[self.model.body_mocapid[body]] = (0.0, 0.0, -10.0)
 
 
 class OffscreenRenderer:
@@ -158,14 +201,8 @@ class OffscreenRenderer:
         self._cam = mujoco.MjvCamera()
         self._buf = np.empty((self.height, self.width, 3), dtype=np.uint8)
         self._datas: list = []
-        # a lever-arm model (joint "servo"): theta is the servo's angle and the linkage poses the beam
-        self._lever = None
-        if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "servo") >= 0:
-            from ballbeam.models import lever_model as lm
-            self._lever = (lm, lm.lever_indices(model))
-            self._sink = lm.contact_sink_m(model, self._lever[1])
-        else:
-            self._sink = mm.contact_sink_m(model)
+        self._poser = Poser(model)
+        self._lever = self._poser.lever
 
     def _data(self, i: int):
         while len(self._datas) <= i:
@@ -196,26 +233,8 @@ class OffscreenRenderer:
 
     def pose(self, data, x_m: float, theta_rad: float, reference_m: float, voltage_V: float) -> None:
         """Set ``data`` to the rig with the ball at ``x_m`` on the beam at ``theta_rad``, marker at the reference."""
-        mm, mj = self._mm, self._mj
-        if self._lever is not None:
-            lm, ix = self._lever
-            lm.place(self.model, data, ix, x_m, theta_rad, voltage=float(np.clip(voltage_V, -1e3, 1e3)),
-                     sink_m=self._sink)
-        else:
-            mm.place_ball(self.model, data, x_m, theta_rad, voltage_V=float(np.clip(voltage_V, -1e3, 1e3)),
-                          sink_m=self._sink)
-        if math.isfinite(reference_m) and self._lever is not None:
-            # the beam's frame is at its pivot, the -x end: the marker 2 cm over the ball's centre line
-            body = mj.mj_name2id(self.model, mj.mjtObj.mjOBJ_BODY, "reference")
-            rot = data.xmat[ix.beam_body].reshape(3, 3)
-            z0 = float(self.model.body_pos[ix.ball_body][2]) - float(ix.pivot[1])
-            data.mocap_pos[self.model.body_mocapid[body]] = data.xpos[ix.beam_body] + rot @ np.array(
-                [reference_m + ix.half_length_m, 0.0, z0 + 0.02])
-        elif math.isfinite(reference_m):
-            mm.set_reference_marker(self.model, data, reference_m)
-        else:   # no reference: park the marker out of sight, under the floor
-            body = mj.mj_name2id(self.model, mj.mjtObj.mjOBJ_BODY, "reference")
-            data.mocap_pos[self.model.body_mocapid[body]] = (0.0, 0.0, -10.0)
+        mj = self._mj
+        self._poser.pose(data, x_m, theta_rad, reference_m, voltage_V)
         mj.mj_kinematics(self.model, data)
         mj.mj_camlight(self.model, data)
 
