@@ -21,10 +21,12 @@
       <default class="lever">
         <geom type="capsule" group="2" contype="0" conaffinity="0" size="0.003" material="aluminium"/>
       </default>
+      <!-- everything the ball touches: condim 3, friction 1, solref 2 ms critically damped, no margin -->
       <default class="track_contact">
         <geom type="box" group="3" contype="0" conaffinity="1" condim="3" friction="1 0 0"
               solref="0.002 1" margin="0" gap="0" rgba="0.9 0.3 0.2 0.4"/>
         <default class="stop">
+          <!-- rgba back to MuJoCo's default so the material's colour shows, not track_contact's -->
           <geom group="2" material="aluminium" rgba="0.5 0.5 0.5 1"/>
         </default>
       </default>

@@ -31,7 +31,7 @@ from .spec import RigSpec, load_spec
 
 __all__ = ["Geometry", "geometry", "build_mjcf", "build_scene", "build_all", "write_models", "main",
            "MODEL_FILE", "LEVER_MODEL_FILE", "SCENE_FILE", "ASSET_DIR", "HOLD_ARMATURE_KG_M2", "friction_solref",
-           "TIMESTEP_S", "DEFAULT_PHYSICS_DT_S"]
+           "TIMESTEP_S", "DEFAULT_PHYSICS_DT_S", "contact_face", "contact_defaults"]
 
 MODEL_FILE = "ballbeam.xml"
 #: the lever-arm layout's model file (Quanser's BB01, ``--spec bb01``): no scene, no meshes
@@ -193,6 +193,38 @@ def _meshes(spec: RigSpec, geo: Geometry) -> dict[str, bytes]:
 
 # --- MJCF -------------------------------------------------------------------------------------
 
+def contact_face(cls: str, side: int, phi: float, contact_y: float, contact_z: float, *, x: float,
+                 half_length: float, thickness: float, width: float) -> str:
+    """A contact face of class ``cls`` (named ``<cls>_left``/``_right``): a thin box along the beam whose
+    top face is tangent to the ball at its contact (``side contact_y``, ``contact_z``), its normal ``side phi``
+    from the vertical; centred at ``x`` along the beam. The thesis' rails and the BB01's track alike."""
+    ang = side * phi
+    nrm = (0.0, -math.sin(ang), math.cos(ang))
+    cy = side * contact_y - nrm[1] * thickness / 2
+    cz = contact_z - nrm[2] * thickness / 2
+    name = f"{cls}_left" if side > 0 else f"{cls}_right"
+    return (f'<geom name="{name}" class="{cls}" size="{_v(half_length, width / 2, thickness / 2)}" '
+            f'pos="{_v(x, cy, cz)}" quat="{_quat_x(ang)}"/>')
+
+
+def contact_defaults(cls: str) -> str:
+    """The default classes of what the ball touches (``cls``, with its ``stop`` child) and of the ball:
+    the contact settings validated for rolling (README, "Contact"), for the thesis' rails and the BB01's track."""
+    return f"""      <!-- everything the ball touches: condim 3, friction 1, solref 2 ms critically damped, no margin -->
+      <default class="{cls}">
+        <geom type="box" group="3" contype="0" conaffinity="1" condim="3" friction="{_g(CONTACT_FRICTION)} 0 0"
+              solref="{_v(*CONTACT_SOLREF)}" margin="0" gap="0" rgba="0.9 0.3 0.2 0.4"/>
+        <default class="stop">
+          <!-- rgba back to MuJoCo's default so the material's colour shows, not {cls}'s -->
+          <geom group="2" material="aluminium" rgba="0.5 0.5 0.5 1"/>
+        </default>
+      </default>
+      <default class="ball">
+        <geom type="sphere" group="2" contype="1" conaffinity="0" condim="3" friction="{_g(CONTACT_FRICTION)} 0 0"
+              solref="{_v(*CONTACT_SOLREF)}" margin="0" gap="0" material="steel"/>
+      </default>"""
+
+
 def _quat_x(angle: float) -> str:
     return _v(math.cos(angle / 2), math.sin(angle / 2), 0.0, 0.0)
 
@@ -274,14 +306,8 @@ def build_mjcf(spec: RigSpec, *, friction: bool = True) -> tuple[str, dict[str, 
     pivot = st.pivot_height_m
 
     def face(side: int) -> str:
-        # a thin box whose top face is tangent to the ball at the contact point (0, side c, a1 below)
-        ang = side * phi
-        nrm = (0.0, -math.sin(ang), math.cos(ang))
-        cy = side * geo.contact_y - nrm[1] * face_t / 2
-        cz = geo.contact_z - nrm[2] * face_t / 2
-        name = "rail_contact_left" if side > 0 else "rail_contact_right"
-        return (f'<geom name="{name}" class="rail_contact" size="{_v(L / 2, face_w / 2, face_t / 2)}" '
-                f'pos="{_v(0.0, cy, cz)}" quat="{_quat_x(ang)}"/>')
+        return contact_face("rail_contact", side, phi, geo.contact_y, geo.contact_z, x=0.0, half_length=L / 2,
+                            thickness=face_t, width=face_w)
 
     def wire(side: int) -> str:
         name = "wire_left" if side > 0 else "wire_right"
@@ -314,19 +340,7 @@ def build_mjcf(spec: RigSpec, *, friction: bool = True) -> tuple[str, dict[str, 
           <geom type="capsule" material="nichrome"/>
         </default>
       </default>
-      <!-- everything the ball touches: condim 3, friction 1, solref 2 ms critically damped, no margin -->
-      <default class="rail_contact">
-        <geom type="box" group="3" contype="0" conaffinity="1" condim="3" friction="{_g(CONTACT_FRICTION)} 0 0"
-              solref="{_v(*CONTACT_SOLREF)}" margin="0" gap="0" rgba="0.9 0.3 0.2 0.4"/>
-        <default class="stop">
-          <!-- rgba back to MuJoCo's default so the material's colour shows, not rail_contact's -->
-          <geom group="2" material="aluminium" rgba="0.5 0.5 0.5 1"/>
-        </default>
-      </default>
-      <default class="ball">
-        <geom type="sphere" group="2" contype="1" conaffinity="0" condim="3" friction="{_g(CONTACT_FRICTION)} 0 0"
-              solref="{_v(*CONTACT_SOLREF)}" margin="0" gap="0" material="steel"/>
-      </default>
+{contact_defaults("rail_contact")}
     </default>
   </default>
 

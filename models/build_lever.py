@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 
 from .friction import FrictionLaw
-from .build import CONTACT_FRICTION, CONTACT_SOLREF, TIMESTEP_S, _g, _lookat, _quat_x, _v
+from .build import TIMESTEP_S, _g, _lookat, _quat_x, _v, contact_defaults, contact_face
 from .spec import RigSpec
 
 __all__ = ["LeverGeometry", "lever_geometry", "build_lever_mjcf", "servo_constants", "EQUALITY_SOLREF"]
@@ -112,13 +112,8 @@ def build_lever_mjcf(spec: RigSpec, *, friction: bool = True, inductance: bool =
     arm_inertia = la.arm_mass_kg * geo.arm ** 2 / 3
 
     def face(side: int) -> str:
-        ang = side * phi
-        nrm = (0.0, -math.sin(ang), math.cos(ang))
-        cy = side * geo.contact_y - nrm[1] * face_t / 2
-        cz = geo.contact_z - nrm[2] * face_t / 2
-        name = "track_contact_left" if side > 0 else "track_contact_right"
-        return (f'<geom name="{name}" class="track_contact" size="{_v(L / 2, face_w / 2, face_t / 2)}" '
-                f'pos="{_v(L / 2, cy, cz)}" quat="{_quat_x(ang)}"/>')
+        return contact_face("track_contact", side, phi, geo.contact_y, geo.contact_z, x=L / 2, half_length=L / 2,
+                            thickness=face_t, width=face_w)
 
     def rail(side: int) -> str:
         name = "rail_left" if side > 0 else "rail_right"
@@ -151,17 +146,7 @@ def build_lever_mjcf(spec: RigSpec, *, friction: bool = True, inductance: bool =
       <default class="lever">
         <geom type="capsule" group="2" contype="0" conaffinity="0" size="{_g(cap_r)}" material="aluminium"/>
       </default>
-      <default class="track_contact">
-        <geom type="box" group="3" contype="0" conaffinity="1" condim="3" friction="{_g(CONTACT_FRICTION)} 0 0"
-              solref="{_v(*CONTACT_SOLREF)}" margin="0" gap="0" rgba="0.9 0.3 0.2 0.4"/>
-        <default class="stop">
-          <geom group="2" material="aluminium" rgba="0.5 0.5 0.5 1"/>
-        </default>
-      </default>
-      <default class="ball">
-        <geom type="sphere" group="2" contype="1" conaffinity="0" condim="3" friction="{_g(CONTACT_FRICTION)} 0 0"
-              solref="{_v(*CONTACT_SOLREF)}" margin="0" gap="0" material="steel"/>
-      </default>
+{contact_defaults("track_contact")}
     </default>
   </default>
 

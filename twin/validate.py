@@ -99,6 +99,16 @@ def _lift_and_readout(model, data, ix, sink):
         L[:, i] = (tangent(*full(e, 0.0)) - tangent(*full(-e, 0.0))) / (2 * eps)
     z0 = np.zeros(4)
     Lu = ((tangent(*full(z0, eps)) - tangent(*full(z0, -eps))) / (2 * eps))[:, None]
+    P = readout_jacobian(model, q0, v0, lambda probe: mm.state4(model, probe, ix))
+    full(z0, 0.0)           # leave data at the equilibrium
+    return L, Lu, P
+
+
+def readout_jacobian(model, q0, v0, state4, eps: float = 1e-6) -> np.ndarray:
+    """The readout P (4 x nx) in tangent coordinates at ``(q0, v0)``: central differences of
+    ``state4(data) -> [x, x_dot, theta, theta_dot]`` over each position (on the manifold) and velocity."""
+    nv = model.nv
+    nx = 2 * nv + model.na
     P = np.zeros((4, nx))
     probe = mujoco.MjData(model)
 
@@ -107,14 +117,43 @@ def _lift_and_readout(model, data, ix, sink):
         mujoco.mj_integratePos(model, q, dx[:nv], 1.0)
         probe.qpos[:] = q
         probe.qvel[:] = v0 + dx[nv:2 * nv]
-        return mm.state4(model, probe, ix)
+        return state4(probe)
 
     for j in range(2 * nv):
         e = np.zeros(nx)
         e[j] = eps
         P[:, j] = (read(e) - read(-e)) / (2 * eps)
-    full(z0, 0.0)           # leave data at the equilibrium
-    return L, Lu, P
+    return P
+
+
+def slow_model(model, data, actuator: int, P: np.ndarray, *, step_s: float, slow_cut_per_s: float):
+    """The 4-state (A, B) the readout ``P`` sees, from ``mjd_transitionFD`` at ``data``.
+
+    Richardson over ``step_s`` and ``2 step_s``; the motor current (the dcmotor's activation) residualised
+    (dI/dt = 0); of the modes slower than ``slow_cut_per_s`` the four most visible to the readouts kept.
+    Returns ``(A4, B4, poles, fast_poles, current_pole)``.
+    """
+    A1, B1 = _jacobians(model, data, step_s)
+    A2, B2 = _jacobians(model, data, 2 * step_s)
+    Ac, Bc = 2 * A1 - A2, 2 * B1 - B2
+    a = 2 * model.nv + int(model.actuator_actadr[actuator])
+    keep = [i for i in range(Ac.shape[0]) if i != a]
+    current_pole = float(Ac[a, a])
+    Ar = Ac[np.ix_(keep, keep)] - np.outer(Ac[keep, a], Ac[a, keep]) / Ac[a, a]
+    Br = Bc[keep] - np.outer(Ac[keep, a], Bc[a]) / Ac[a, a]
+    Pr = P[:, keep]
+    lam, V = np.linalg.eig(Ar)
+    U = np.linalg.inv(V)
+    # visibility of each mode to the readouts, each component scaled by its typical size
+    scale = np.abs(Ar).max(axis=1) + 1.0
+    vis = np.linalg.norm(Pr @ V, axis=0) / np.linalg.norm(V / scale[:, None], axis=0)
+    slow = np.flatnonzero(np.abs(lam) < slow_cut_per_s)
+    sel = slow[np.argsort(-vis[slow])][:4]
+    S = Pr @ V[:, sel]
+    A4 = (S @ np.diag(lam[sel]) @ np.linalg.inv(S)).real
+    B4 = (S @ (U[sel] @ Br)).real
+    rest = np.setdiff1d(np.arange(lam.size), sel)
+    return A4, B4, np.sort_complex(lam[sel]), np.sort_complex(lam[rest]), current_pole
 
 
 def _jacobians(model, data, h):
@@ -152,29 +191,9 @@ def linearise(spec: RigSpec | None = None, *, step_s: float = 1e-5, slow_cut_per
     data = mujoco.MjData(model)
     sink = mm.contact_sink_m(model)
     L, Lu, P = _lift_and_readout(model, data, ix, sink)
-    A1, B1 = _jacobians(model, data, step_s)
-    A2, B2 = _jacobians(model, data, 2 * step_s)
-    Ac, Bc = 2 * A1 - A2, 2 * B1 - B2
-    # residualise the motor current (the dcmotor's activation): dI/dt = 0
-    a = 2 * model.nv + int(model.actuator_actadr[ix.actuator])
-    keep = [i for i in range(Ac.shape[0]) if i != a]
-    current_pole = float(Ac[a, a])
-    Ar = Ac[np.ix_(keep, keep)] - np.outer(Ac[keep, a], Ac[a, keep]) / Ac[a, a]
-    Br = Bc[keep] - np.outer(Ac[keep, a], Bc[a]) / Ac[a, a]
-    Pr = P[:, keep]
-    lam, V = np.linalg.eig(Ar)
-    U = np.linalg.inv(V)
-    # visibility of each mode to the readouts, each component scaled by its typical size
-    scale = np.abs(Ar).max(axis=1) + 1.0
-    vis = np.linalg.norm(Pr @ V, axis=0) / np.linalg.norm(V / scale[:, None], axis=0)
-    slow = np.flatnonzero(np.abs(lam) < slow_cut_per_s)
-    sel = slow[np.argsort(-vis[slow])][:4]
-    S = Pr @ V[:, sel]
-    A4 = (S @ np.diag(lam[sel]) @ np.linalg.inv(S)).real
-    B4 = (S @ (U[sel] @ Br)).real
-    rest = np.setdiff1d(np.arange(lam.size), sel)
-    return Linearisation(A=A4, B=B4, poles=np.sort_complex(lam[sel]), fast_poles=np.sort_complex(lam[rest]),
-                         current_pole=current_pole, step_s=step_s)
+    A4, B4, poles, fast, current_pole = slow_model(model, data, ix.actuator, P, step_s=step_s,
+                                                   slow_cut_per_s=slow_cut_per_s)
+    return Linearisation(A=A4, B=B4, poles=poles, fast_poles=fast, current_pole=current_pole, step_s=step_s)
 
 
 @dataclass(frozen=True)
