@@ -47,6 +47,9 @@ def check_report(reads: list[dict], spec, written_V: float, info: dict) -> dict:
     if e.encoder_channel in enc:
         th = calib.counts_to_theta_rad(cal, float(enc[e.encoder_channel].mean()))
         report["theta_deg"] = math.degrees(th)
+        if spec.layout == "lever_arm":     # the servo's angle; the beam's follows through the linkage
+            from ballbeam.models.build_lever import beam_angle_rad, lever_geometry
+            report["alpha_deg"] = math.degrees(beam_angle_rad(lever_geometry(spec), th))
         lim = spec.measured_angle_limit_rad    # the beam's, or the lever-arm servo's
         if abs(th) > lim:
             what = "servo angle" if spec.layout == "lever_arm" else "beam angle"

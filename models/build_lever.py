@@ -20,7 +20,7 @@ from .friction import FrictionLaw
 from .build import TIMESTEP_S, _g, _lookat, _quat_x, _v, contact_defaults, contact_face
 from .spec import RigSpec
 
-__all__ = ["LeverGeometry", "lever_geometry", "build_lever_mjcf", "servo_constants", "EQUALITY_SOLREF"]
+__all__ = ["LeverGeometry", "lever_geometry", "beam_angle_rad", "build_lever_mjcf", "servo_constants", "EQUALITY_SOLREF"]
 
 #: the connect equality that closes the loop: 2 ms critically damped, as stiff as the ball's contacts
 EQUALITY_SOLREF = (0.002, 1.0)
@@ -56,6 +56,22 @@ class LeverGeometry:
 
 def lever_geometry(spec: RigSpec) -> LeverGeometry:
     return LeverGeometry(spec)
+
+
+def beam_angle_rad(geo: LeverGeometry, theta_rad: float) -> float:
+    """The beam angle alpha (rad) the closed linkage gives at servo angle ``theta_rad``, in closed form (no
+    MuJoCo): the link's two ends, the arm's tip ``T`` and the beam's end ``E(alpha)`` at ``L`` from the pivot
+    ``P``, are ``link`` apart, ``|P - T + L (cos a, -sin a)| = link``, i.e. ``Dx cos a - Dz sin a = k`` with
+    ``D = P - T``, ``k = (link^2 - |D|^2 - L^2) / (2 L)``; the branch through alpha = 0 at theta = 0.
+    What a rig's log derives its ``alpha`` from (the SRV02's encoder measures theta only)."""
+    c, s = math.cos(theta_rad), math.sin(theta_rad)
+    tx, tz = geo.servo_x + geo.arm * c, geo.servo_z - geo.arm * s
+    dx, dz = -geo.length / 2 - tx, geo.pivot_height - tz
+    d = geo.length
+    k = (geo.link ** 2 - dx * dx - dz * dz - d * d) / (2 * d)
+    r = math.hypot(dx, dz)
+    a = math.acos(max(-1.0, min(1.0, k / r))) - math.atan2(dz, dx)
+    return math.remainder(a, 2 * math.pi)
 
 
 def servo_constants(spec: RigSpec) -> dict[str, float]:

@@ -196,3 +196,26 @@ def test_check_reads_the_q2_usbs_two_channels(q2, capsys):
     assert rep["x_m"] == pytest.approx(L / 10) and not rep["warnings"]
     # 400 4X counts read in the 4X mode the backend sets: 400 x 2 pi / 4096 rad
     assert rep["theta_deg"] == pytest.approx(math.degrees(400 * 2 * math.pi / 4096))
+    # the beam's angle through the lever: L sin(alpha) = r sin(theta) to first order in the link's tilt
+    bb = load_spec("bb01")
+    n = bb.lever_arm.arm_radius_m / bb.beam.length_m
+    assert math.radians(rep["alpha_deg"]) == pytest.approx(math.asin(n * math.sin(math.radians(rep["theta_deg"]))),
+                                                           rel=0.01)
+
+
+def test_closed_form_beam_angle_is_the_models_linkage():
+    """models.build_lever.beam_angle_rad (no MuJoCo, what a rig's log can derive alpha from) closes the
+    loop where the compiled model's Newton solution does, across the servo's range."""
+    from ballbeam.models import lever_model as lm
+    from ballbeam.models.build_lever import beam_angle_rad, lever_geometry
+    bb = load_spec("bb01")
+    m = lm.load_lever_model(bb)
+    ix, geo = lm.lever_indices(m), lever_geometry(bb)
+    lim = bb.lever_arm.servo_angle_limit_rad
+    for th in np.linspace(-lim, lim, 15):
+        assert beam_angle_rad(geo, th) == pytest.approx(lm.solve_linkage(ix, th)[0], abs=1e-12)
+    assert beam_angle_rad(geo, 0.0) == pytest.approx(0.0, abs=1e-15)
+    # the spec's beam limit is the first-order asin(r sin(56 deg) / L): the exact linkage, whose link tilts, is
+    # within 3 % of it at either end of the servo's range (measured 2.7 % at +56 deg)
+    for th in (lim, -lim):
+        assert abs(beam_angle_rad(geo, th)) == pytest.approx(bb.limits.beam_angle_rad, rel=0.03)
