@@ -174,6 +174,22 @@ CASES = [
     ("render_output_under_file", ["render", "-o", "notdir/v.mp4"], "not a folder"),
     ("render_fps_inf", ["render", "--fps", "inf"], "finite"),
     ("regenerate_out_is_file", ["regenerate-models", "--out", "notdir"], "not a folder"),
+    # --- the BB01 (--spec bb01, the lever-arm layout): what its layout has no model of stays refused ---
+    ("bb01_thesis_preset", ["simulate", "--spec", "bb01", "--controller", "4.6", "--reference", "0.05"],
+     "lqr, lqr-ee222"),
+    ("bb01_pid", ["rig", "run", "--spec", "bb01", "--controller", "pid", "--reference", "0.05", "--log", "exists.csv",
+                  "--overwrite"], "direct-drive"),
+    ("bb01_default_reference", ["simulate", "--spec", "bb01"], "travel"),
+    ("bb01_design_poles", ["design", "--spec", "bb01", "--poles", "-1,-2,-3,-4,-5", "--save", "exists.json"],
+     "thesis' designs"),
+    ("bb01_design_thesis_preset", ["design", "--spec", "bb01", "--preset", "4.6", "--save", "exists.json"], "lqr"),
+    ("bb01_design_weights", ["design", "--spec", "bb01", "--Q", "1,2,3"], "q_x[,q_i]"),
+    ("bb01_identify_fix", ["identify", "sidecar.csv", "--spec", "bb01", "--fix", "rolling_factor=1.4"], "grey box"),
+    ("bb01_identify_write_spec", ["identify", "sidecar.csv", "--spec", "bb01", "--write-spec", "exists.toml"],
+     "grey box"),
+    ("bb01_identify_grey", ["identify", "sidecar.csv", "--spec", "bb01", "--method", "grey"], "structured or black"),
+    ("q2_usb_thesis_wiring", ["rig", "run", "--board", "q2_usb", "--duration", "0.1", "--log", "exists.csv",
+                              "--overwrite"], "encoders 1 to 2"),
 ]
 
 

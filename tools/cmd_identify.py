@@ -82,6 +82,10 @@ def _require_lever_args(args, spec) -> None:
     from ballbeam.control.identify import IdentificationError
     if args.method is None:
         args.method = "structured"
+    if args.method == "grey":
+        raise IdentificationError(f"the grey box's parameters (rf, J_bm, K/R, b, c) are the thesis' direct-drive "
+                                  f"beam's; a lever-arm spec ({spec.source}) is identified with --method structured "
+                                  f"or black")
     for flag, given in (("--fix", bool(args.fix)), ("--friction", args.friction), ("--write-spec", args.write_spec)):
         if given:
             raise IdentificationError(f"{flag} needs the grey box's parameters, which are the thesis' direct-drive "
