@@ -106,8 +106,9 @@ class Scenario:
             raise ScenarioError(f"reference period must be positive, got {r.period_s} s")
         if not abs(self.x0_m) < travel:
             raise ScenarioError(f"initial ball position {self.x0_m} m is beyond the travel of +-{travel} m")
-        if not abs(self.theta0_rad) < spec.limits.beam_angle_rad:
-            raise ScenarioError(f"initial beam angle {self.theta0_rad} rad is beyond +-{spec.limits.beam_angle_rad:.4f} rad")
+        lim = spec.measured_angle_limit_rad      # the beam's, or on a lever-arm rig the servo's (theta)
+        if not abs(self.theta0_rad) < lim:
+            raise ScenarioError(f"initial angle theta {self.theta0_rad} rad is beyond +-{lim:.4f} rad")
         if self.push is not None:
             p = self.push
             if not (math.isfinite(p.force_N) and math.isfinite(p.time_s) and math.isfinite(p.duration_s)):
