@@ -17,10 +17,10 @@ from __future__ import annotations
 import math
 
 from .friction import FrictionLaw
-from .build import CONTACT_FRICTION, CONTACT_SOLREF, TIMESTEP_S, _g, _lookat, _quat_x, _v
+from .build import TIMESTEP_S, _g, _lookat, _quat_x, _v, contact_defaults, contact_face
 from .spec import RigSpec
 
-__all__ = ["LeverGeometry", "lever_geometry", "build_lever_mjcf", "servo_constants", "EQUALITY_SOLREF"]
+__all__ = ["LeverGeometry", "lever_geometry", "beam_angle_rad", "build_lever_mjcf", "servo_constants", "EQUALITY_SOLREF"]
 
 #: the connect equality that closes the loop: 2 ms critically damped, as stiff as the ball's contacts
 EQUALITY_SOLREF = (0.002, 1.0)
@@ -56,6 +56,22 @@ class LeverGeometry:
 
 def lever_geometry(spec: RigSpec) -> LeverGeometry:
     return LeverGeometry(spec)
+
+
+def beam_angle_rad(geo: LeverGeometry, theta_rad: float) -> float:
+    """The beam angle alpha (rad) the closed linkage gives at servo angle ``theta_rad``, in closed form (no
+    MuJoCo): the link's two ends, the arm's tip ``T`` and the beam's end ``E(alpha)`` at ``L`` from the pivot
+    ``P``, are ``link`` apart, ``|P - T + L (cos a, -sin a)| = link``, i.e. ``Dx cos a - Dz sin a = k`` with
+    ``D = P - T``, ``k = (link^2 - |D|^2 - L^2) / (2 L)``; the branch through alpha = 0 at theta = 0.
+    What a rig's log derives its ``alpha`` from (the SRV02's encoder measures theta only)."""
+    c, s = math.cos(theta_rad), math.sin(theta_rad)
+    tx, tz = geo.servo_x + geo.arm * c, geo.servo_z - geo.arm * s
+    dx, dz = -geo.length / 2 - tx, geo.pivot_height - tz
+    d = geo.length
+    k = (geo.link ** 2 - dx * dx - dz * dz - d * d) / (2 * d)
+    r = math.hypot(dx, dz)
+    a = math.acos(max(-1.0, min(1.0, k / r))) - math.atan2(dz, dx)
+    return math.remainder(a, 2 * math.pi)
 
 
 def servo_constants(spec: RigSpec) -> dict[str, float]:
@@ -112,13 +128,8 @@ def build_lever_mjcf(spec: RigSpec, *, friction: bool = True, inductance: bool =
     arm_inertia = la.arm_mass_kg * geo.arm ** 2 / 3
 
     def face(side: int) -> str:
-        ang = side * phi
-        nrm = (0.0, -math.sin(ang), math.cos(ang))
-        cy = side * geo.contact_y - nrm[1] * face_t / 2
-        cz = geo.contact_z - nrm[2] * face_t / 2
-        name = "track_contact_left" if side > 0 else "track_contact_right"
-        return (f'<geom name="{name}" class="track_contact" size="{_v(L / 2, face_w / 2, face_t / 2)}" '
-                f'pos="{_v(L / 2, cy, cz)}" quat="{_quat_x(ang)}"/>')
+        return contact_face("track_contact", side, phi, geo.contact_y, geo.contact_z, x=L / 2, half_length=L / 2,
+                            thickness=face_t, width=face_w)
 
     def rail(side: int) -> str:
         name = "rail_left" if side > 0 else "rail_right"
@@ -151,17 +162,7 @@ def build_lever_mjcf(spec: RigSpec, *, friction: bool = True, inductance: bool =
       <default class="lever">
         <geom type="capsule" group="2" contype="0" conaffinity="0" size="{_g(cap_r)}" material="aluminium"/>
       </default>
-      <default class="track_contact">
-        <geom type="box" group="3" contype="0" conaffinity="1" condim="3" friction="{_g(CONTACT_FRICTION)} 0 0"
-              solref="{_v(*CONTACT_SOLREF)}" margin="0" gap="0" rgba="0.9 0.3 0.2 0.4"/>
-        <default class="stop">
-          <geom group="2" material="aluminium" rgba="0.5 0.5 0.5 1"/>
-        </default>
-      </default>
-      <default class="ball">
-        <geom type="sphere" group="2" contype="1" conaffinity="0" condim="3" friction="{_g(CONTACT_FRICTION)} 0 0"
-              solref="{_v(*CONTACT_SOLREF)}" margin="0" gap="0" material="steel"/>
-      </default>
+{contact_defaults("track_contact")}
     </default>
   </default>
 
