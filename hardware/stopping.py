@@ -14,12 +14,24 @@ the loop's. When the loop is started from the main thread with signal handling o
   hang). It makes no HIL call itself: the board's watchdog, armed with 0 V expiry states and
   a timeout of at most 0.1 s, is what puts the outputs to 0 V, and the driver releases the
   card when the process ends.
+
+How the main thread waits. It does not poll: it blocks in ``select`` on one end of a socket
+pair, and is woken by a byte on it, written either by the interpreter's C-level signal
+handler (``signal.set_wakeup_fd``: a signal wakes it at once, whichever thread the OS
+delivered it to) or by the worker thread as it ends. Each wake-up takes the GIL from the
+loop's thread, which costs the loop a thread switch; so besides those two, the main thread
+wakes only for the hang check, every ``hang_s / 4`` (4 times a second by default; the check
+that used to run at 10 Hz), on a virtual board as on a real one so that the virtual rig's
+timing includes the same supervision, and never when ``hang_s`` is None. A hung call is
+then seen between ``hang_s`` and ``1.5 hang_s`` after it started.
 """
 
 from __future__ import annotations
 
 import os
+import select
 import signal
+import socket
 import sys
 import threading
 import time
@@ -106,26 +118,67 @@ def _abandon(live: Live, reason: str, detail: str, status: int) -> None:
     os._exit(status)
 
 
-def supervise(target, live: Live, *, grace_s: float = 1.0, hang_s: float | None = 1.0, poll_s: float = 0.1):
+def _wakeup_pair():
+    """(reader, writer, previous wakeup fd): a socket pair whose writer the C signal handler writes to."""
+    r, w = socket.socketpair()
+    r.setblocking(False)
+    w.setblocking(False)
+    try:
+        prev = signal.set_wakeup_fd(w.fileno(), warn_on_full_buffer=False)
+    except (ValueError, OSError):   # not possible here: the hang check's wake-ups still see the request
+        prev = None
+    return r, w, prev
+
+
+def _drain(sock) -> None:
+    try:
+        while sock.recv(512):
+            pass
+    except (BlockingIOError, InterruptedError, OSError):
+        pass
+
+
+def supervise(target, live: Live, *, grace_s: float = 1.0, hang_s: float | None = 1.0):
     """Run ``target()`` on a worker thread; the main thread handles signals and hung calls.
 
-    Returns what ``target`` returned, or raises what it raised.
+    The main thread sleeps until a signal arrives, the worker ends, or the next hang check is
+    due (module docstring). Returns what ``target`` returned, or raises what it raised.
     """
     box: dict = {}
+    check_s = hang_s / 4.0 if hang_s is not None else None
+    prev = install_stop_handlers(live)
+    rsock, wsock, prev_fd = _wakeup_pair()
+    if prev_fd is None and check_s is None:
+        check_s = 0.25
+    elif prev_fd is None:
+        check_s = min(check_s, 0.25)
 
     def work():
         try:
             box["result"] = target()
         except BaseException as exc:  # noqa: BLE001 - handed to the main thread
             box["error"] = exc
+        finally:
+            try:
+                wsock.send(b"\0")    # wake the main thread: the loop has ended
+            except OSError:
+                pass
 
-    prev = install_stop_handlers(live)
     worker = threading.Thread(target=work, name="ballbeam-loop", daemon=True)
     try:
         worker.start()
         last_beat, last_change = live.beat[0], time.monotonic()
         while worker.is_alive():
-            worker.join(poll_s)
+            req = live.request
+            timeout = check_s
+            if req:
+                left = max(0.0, req["at"] + grace_s - time.monotonic())
+                timeout = left if timeout is None else min(timeout, left)
+            try:
+                select.select([rsock], [], [], timeout)
+            except InterruptedError:
+                pass
+            _drain(rsock)
             if not worker.is_alive():
                 break
             now = time.monotonic()
@@ -140,8 +193,16 @@ def supervise(target, live: Live, *, grace_s: float = 1.0, hang_s: float | None 
                 _abandon(live, "board_hung", f"a board call did not return for {hang_s:g} s at sample {b}", EXIT_HUNG)
             if live.phase == "stopping" and hang_s is not None and live.real_board and now - live.phase_at > 2 * hang_s + 1:
                 _abandon(live, "board_hung", f"stopping the board did not finish within {2 * hang_s + 1:g} s", EXIT_HUNG)
+        worker.join()
     finally:
+        if prev_fd is not None:
+            try:
+                signal.set_wakeup_fd(prev_fd)
+            except (ValueError, OSError):
+                pass
         restore_handlers(prev)
+        rsock.close()
+        wsock.close()
     if "error" in box:
         raise box["error"]
     return box.get("result")
