@@ -21,8 +21,19 @@ Before anything touches the board, the run's hard limits are checked
 limits without ``accept_spec_limits``) and the log path is checked (an existing log is never
 replaced without ``overwrite_log``).
 
+Idle time. Between the end of sample ``k`` (output written, row logged) and the wait for tick
+``k + 1``, the loop calls ``between_samples()`` on the board and on the controller where they
+have one: work that belongs to the run but not to a sample's critical path. The virtual board
+advances its simulated plant there (on a real board the plant evolves by itself meanwhile),
+and the MPC solves its QP there (:mod:`ballbeam.control.mpc`). Both do that work lazily at
+the next ``read``/``step`` when nobody calls the hook, with the same result, so the hook
+changes when the work is done, never what it computes. Its time is reported apart
+(``idle_p99_us``, ``idle_max_us``); when it runs past the next tick, that sample is late and
+counted as such.
+
 Timing. *Lateness* is how long after its tick a sample was served; *computation* the time
-from then to the output written; the period *overran* when lateness + computation exceeded
+from then to the output written (read, checks, controller, safety layer, write: what a real
+board's sample takes); the period *overran* when lateness + computation exceeded
 ``dt`` or whole ticks were missed. On a real board a sample served more than ``deadline_s``
 after its tick stops the run (``deadline_missed``), and the monotonic pacer skips missed
 ticks; on a virtual board (``board.real_hardware`` False) a missed deadline is counted
@@ -165,7 +176,7 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
 
     # preallocated columns
     c_t = [0.0] * n
-    c_x, c_th, c_cmd, c_b, c_u, c_ai, c_late, c_comp, c_cyc = ([0.0] * n for _ in range(9))
+    c_x, c_th, c_cmd, c_b, c_u, c_ai, c_late, c_comp, c_cyc, c_idle = ([0.0] * n for _ in range(10))
     c_cnt = [0] * n
     c_fl = [0] * n
     est_rows: list[list[float]] = []
@@ -239,8 +250,21 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
             write_row = writer.write_row if writer is not None else None
             on_sample = o.on_sample
             clock = o.clock
+            idle_board = getattr(board, "between_samples", None)
+            idle_ctrl = getattr(controller, "between_samples", None)
+            idle = idle_board is not None or idle_ctrl is not None
             for k in range(n):
                 beat[0] = k
+                if k and idle:      # the idle time before tick k (module docstring)
+                    t_i = clock()
+                    if idle_ctrl is not None and sl.reason is None:
+                        try:
+                            idle_ctrl()
+                        except Exception as e:  # noqa: BLE001 - as a failing step: stop the run safely
+                            trip("controller_error", f"{type(e).__name__}: {e}")
+                    if idle_board is not None:
+                        idle_board()
+                    c_idle[k - 1] = (clock() - t_i) * 1e6
                 t_serv, late, missed = wait(k)
                 counts, ai = read()
                 if watchdog and not reload_wd():
@@ -375,7 +399,9 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
         period_jitter_p99_us=_pct(jitter, 99), period_jitter_max_us=float(jitter.max()) if jitter.size else 0.0,
         period_mean_us=float(periods.mean() * 1e6) if periods.size else 0.0, lateness_p99_us=_pct(c_late[:m], 99),
         computation_p50_us=_pct(comp_us, 50), computation_p99_us=_pct(comp_us, 99),
-        computation_max_us=float(max(comp_us)) if m else 0.0, cycle_p99_us=_pct(c_cyc[:m], 99), wall_time_s=wall,
+        computation_max_us=float(max(comp_us)) if m else 0.0, cycle_p99_us=_pct(c_cyc[:m], 99),
+        idle_p99_us=_pct(c_idle[:m - 1], 99) if m > 1 else 0.0,
+        idle_max_us=float(max(c_idle[:m - 1])) if m > 1 else 0.0, wall_time_s=wall,
         log_path=str(o.log_path) if o.log_path is not None else None, board=board_info or {"name": board.name},
         board_errors=board_errors, data=data,
         voltage_limit_V=float(getattr(controller, "voltage_limit_V", spec.motor_voltage_limit_V)),

@@ -157,6 +157,8 @@ class LoopResult:
     left_beam: bool = False
     deadline_misses: int = 0
     limits: dict = field(default_factory=dict)
+    idle_p99_us: float = 0.0    # the board's and controller's work in the loop's idle time (hardware/loop.py)
+    idle_max_us: float = 0.0
 
     @property
     def completed(self) -> bool:
@@ -177,6 +179,7 @@ class LoopResult:
                 "period_mean_us": self.period_mean_us, "lateness_p99_us": self.lateness_p99_us,
                 "computation_p50_us": self.computation_p50_us, "computation_p99_us": self.computation_p99_us,
                 "computation_max_us": self.computation_max_us, "cycle_p99_us": self.cycle_p99_us,
+                "idle_p99_us": self.idle_p99_us, "idle_max_us": self.idle_max_us,
                 "deadline_misses": self.deadline_misses, "pacing": self.pacing, "watchdog": self.watchdog,
                 "wall_time_s": self.wall_time_s}
 

@@ -7,11 +7,23 @@ converter and the amplifier (gain 5, 24 V rail, :meth:`~ballbeam.models.chain.Si
 and the rig's wiring polarity (``motor_friction.polarity``: on the rig positive board volts
 turn the beam the negative way), so the bridge must undo the polarity as it must on the rig.
 
-Time: one control period passes per :meth:`VirtualBoard.read` after the first. The plant
+Time: one control period passes between two :meth:`VirtualBoard.read` calls. The plant
 advances over that period with the last written output held (zero-order hold, plus the
 chain's input noise), then the sensors are sampled. The loop reads, computes and writes,
 as the rig does, so the output written after sample k drives the plant from k to k+1:
 the same order as :func:`ballbeam.twin.sim.simulate`, which the virtual rig reproduces.
+
+When the plant advances. The real loop calls :meth:`VirtualBoard.between_samples` in its
+idle time, after sample k's output is written and before it waits for tick k + 1
+(:mod:`ballbeam.hardware.loop`): the plant advances there, as a real plant evolves while the
+host waits, so the loop's computation window (read, controller, write) holds only what a
+real board's does: sampling the sensors and the converter, not the MuJoCo steps. A caller
+that does not call it (the stepped tick, the Gymnasium environment, tests) gets the same
+advance lazily at the next :meth:`~VirtualBoard.read`. Either way the plant takes the same
+steps with the same held voltage, push and noise, so a run's trajectory is the same
+(``tests/test_hardware_virtual.py`` checks it bit for bit). A write after
+:meth:`~VirtualBoard.between_samples` and before the next read would come too late for that
+period; the loop makes none (its hook is the last thing before the wait).
 The software side of the command path (limit and low-pass) is the safety layer's, not
 the board's. The plant behind the chain is :class:`~ballbeam.control.closed_loop.ChainedPlant`,
 the plant half of the closed-loop step that :func:`~ballbeam.twin.sim.simulate` takes.
@@ -90,6 +102,7 @@ class VirtualBoard(Board):
         self.sc = self.rig.sc
         self.rig.reset(self.x0_m, self.theta0_rad)
         self.k = 0               # samples read
+        self._owed = False       # the plant has not yet advanced over the period after the last read
         self.motor_V = 0.0       # held motor voltage (model sign)
         self.board_V = 0.0       # held board output after the converter
         self._push = None
@@ -103,18 +116,28 @@ class VirtualBoard(Board):
         if not self._open:
             raise BoardError("virtual board: not open")
 
+    def _advance(self) -> None:
+        """The plant over the period after sample ``k - 1``, with the output held since it."""
+        push = 0.0
+        pu = self._push
+        if pu is not None and pu[0] <= self.k - 1 < pu[1]:
+            push = pu[2]
+        self.rig.advance(self.motor_V, push)
+        self._owed = False
+
+    def between_samples(self) -> None:
+        """Advance the plant over the period after the last read now (the loop's idle time)."""
+        if self._open and self._owed:
+            self._advance()
+
     def read(self) -> tuple[int, float]:
-        """Advance one period (after the first read), then sample the sensors."""
+        """Sample the sensors, after advancing the plant one period if that is still owed."""
         self._check_open()
-        rig = self.rig
-        if self.k > 0:
-            push = 0.0
-            pu = self._push
-            if pu is not None and pu[0] <= self.k - 1 < pu[1]:
-                push = pu[2]
-            rig.advance(self.motor_V, push)
+        if self._owed:
+            self._advance()
         self.k += 1
-        return rig.sense()
+        self._owed = True
+        return self.rig.sense()
 
     def write(self, board_V: float) -> float:
         """Hold ``board_V`` (after the 12-bit converter) until the next read; returns it."""
