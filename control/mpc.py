@@ -26,12 +26,22 @@ the error integrating during the whole step, overshoot by 20-50 % at these weigh
 
 Timing
 ------
-The loop runs at its own rate (1 kHz on the rig). Every ``round(1 / (rate_Hz dt_s))``
-samples, and at once when the reference changes, the controller solves the QP and holds
-the first move until the next solve (the zero-order hold the prediction model assumes);
-between solves the observer still runs every sample. OSQP warm-starts
-each solve from the previous solution. A solve that fails (a non-finite or infeasible
-answer) falls back to the terminal LQR law, limited, and is counted.
+The loop runs at its own rate (1 kHz on the rig). Every ``hold = round(1 / (rate_Hz dt_s))``
+samples, and at once when the reference changes, the controller takes the state and asks for
+a solve; the solve's first move is applied **from the next sample** and held for ``hold``
+samples (the zero-order hold the prediction model assumes); between solves the observer still
+runs every sample. So that the move fits the sample it is applied at, the QP starts from the
+model's prediction of the state one loop period ahead under the move held now,
+``d_1 = Ad1 d + Bd1 (u_now - u_ss)`` (``Ad1, Bd1``: the model at ``dt_s``), not from the state
+measured now. The solve itself runs in :meth:`MPC.between_samples`, which the rig's loop calls
+in its idle time after the sample's output is written (:mod:`ballbeam.hardware.loop`), so a
+sample's computation holds no QP solve; where nobody calls it (``simulate``, the Gymnasium
+environments, tests) :meth:`MPC.step` solves at the next sample before anything else, with
+the same numbers, so the twin and the rig run the same controller to the bit. OSQP
+warm-starts each solve from the previous solution, with a fixed step size ``rho``
+(``adaptive_rho`` off: its re-factorisations made single solves 20x slower than the median
+one). A solve that fails (a non-finite or infeasible answer) falls back to the terminal LQR
+law, limited, and is counted.
 
 OSQP is an optional dependency: ``pip install 'ballbeam[mpc]'``.
 """
@@ -159,6 +169,7 @@ class MPCProblem:
         A, B, _, _ = matrices(spec, PHYSICAL)
         self.a30, self.b3 = float(A[3, 0]), float(B[3, 0])
         self.Ad, self.Bd = dz.discretize(A, B, self.Ts)
+        self.Ad1, self.Bd1 = dz.discretize(A, B, self.dt_s)   # one loop period: the solve's look-ahead
         Q = np.diag(np.asarray(d.Q, dtype=float))
         R = np.array([[float(d.R)]])
         K, P, _ = ct.dlqr(self.Ad, self.Bd, Q, R)
@@ -214,7 +225,8 @@ class MPCProblem:
         self.l[self.s_x_up] = -inf
         self.u[self.s_x_lo] = inf
         settings = dict(eps_abs=d.eps, eps_rel=d.eps, max_iter=d.max_iter, warm_starting=True, polishing=False,
-                        verbose=False, check_termination=5, time_limit=d.time_limit_s or 1e10)
+                        verbose=False, check_termination=5, time_limit=d.time_limit_s or 1e10,
+                        adaptive_rho=False)
         settings.update(osqp_settings or {})
         self.prob = osqp.OSQP()
         self.prob.setup(H, q, Acon, self.l, self.u, **settings)
@@ -247,6 +259,11 @@ class MPCProblem:
             return float("nan"), False, None
         return float(z[self.iu]) + uss, True, z
 
+    def predict(self, dhat, u_V: float, reference_m: float, disturbance_V: float = 0.0) -> np.ndarray:
+        """The deviation state one loop period after ``dhat`` with the voltage ``u_V`` held (the model)."""
+        du = u_V - self.u_ss(reference_m, disturbance_V)
+        return self.Ad1 @ np.asarray(dhat, dtype=float) + self.Bd1[:, 0] * du
+
     def lqr_move(self, dhat, reference_m: float, disturbance_V: float = 0.0) -> float:
         """The terminal LQR's move ``u_ss - K dhat`` (the fallback), unlimited."""
         return self.u_ss(reference_m, disturbance_V) - float(self.K[0] @ np.asarray(dhat, dtype=float))
@@ -278,6 +295,7 @@ class MPC:
         self.observer.reset()
         self._k = 0
         self._ref: float | None = None
+        self._pending: tuple | None = None   # (predicted state, reference, disturbance) of the next solve
         self.u_lin = 0.0
         self.solves = 0
         self.fallbacks = 0
@@ -285,28 +303,40 @@ class MPC:
         self.slack_x = 0.0
         self.problem.prob.warm_start(x=np.zeros(self.problem.nz), y=np.zeros(self.problem.m))
 
+    def between_samples(self) -> None:
+        """Solve the QP asked for at the last sample, if any (the loop's idle time; module docstring)."""
+        if self._pending is not None:
+            self._solve()
+
+    def _solve(self) -> None:
+        pb = self.problem
+        d1, r, dist = self._pending
+        self._pending = None
+        u, ok, z = pb.solve(d1, r, dist)
+        self.solves += 1
+        if not ok:
+            self.fallbacks += 1
+            u = pb.lqr_move(d1, r, dist)
+        else:
+            self.slack_theta, self.slack_x = float(z[pb.isl]), float(z[pb.isl + 1])
+        lim = pb.u_limit_V
+        self.u_lin = lim if u > lim else (-lim if u < -lim else u)
+
     def step(self, x_m: float, theta_rad: float, reference_m: float) -> float:
         check_finite(x_m, theta_rad, reference_m)
+        if self._pending is not None:    # nobody called between_samples: solve now, the same numbers
+            self._solve()
         pb = self.problem
         xd, thd, dist = self.observer.rates(x_m, theta_rad)
+        u = self.u_lin                   # held over this sample
         if self._k % pb.hold == 0 or reference_m != self._ref:
             self._k = 0
             self._ref = reference_m
-            dhat = (x_m - reference_m, xd, theta_rad, thd)
-            u, ok, z = pb.solve(dhat, reference_m, dist)
-            self.solves += 1
-            if not ok:
-                self.fallbacks += 1
-                u = pb.lqr_move(dhat, reference_m, dist)
-            else:
-                self.slack_theta, self.slack_x = float(z[pb.isl]), float(z[pb.isl + 1])
-            lim = pb.u_limit_V
-            self.u_lin = lim if u > lim else (-lim if u < -lim else u)
+            self._pending = (pb.predict((x_m - reference_m, xd, theta_rad, thd), u, reference_m, dist),
+                             reference_m, dist)
         self._k += 1
-        u = self.u_lin
-        lim = pb.u_limit_V
         self.observer.update(x_m, theta_rad, u)
-        return compensate(u, lim, self.deadzone)
+        return compensate(u, pb.u_limit_V, self.deadzone)
 
     estimate_names = ("x_dot", "theta_dot", "disturbance_V", "slack_theta", "slack_x")
 
@@ -319,7 +349,7 @@ class MPC:
 
     def describe(self) -> dict:
         pb = self.problem
-        return {"mpc_rate_Hz": 1.0 / pb.Ts, "hold_samples": pb.hold, "horizon": pb.N,
+        return {"mpc_rate_Hz": 1.0 / pb.Ts, "hold_samples": pb.hold, "applied_after_samples": 1, "horizon": pb.N,
                 "u_limit_V": pb.u_limit_V, "theta_limit_rad": pb.theta_max_rad, "travel_limit_m": pb.x_max_m,
                 "K_lqr": pb.K.ravel().tolist(), "qp_variables": pb.nz, "qp_constraints": pb.m}
 

@@ -111,12 +111,61 @@ def test_runtime_holds_between_solves_and_rejects_nan(spec):
 
     c = MPCDesign().build(spec, 1e-3, 24.0)
     assert isinstance(c, MPC) and c.problem.hold == 20
-    us = [c.step(0.0, 0.0, 0.1) for _ in range(40)]
-    assert us[0] == us[19] and us[20] == us[39] and c.solves == 2
+    us = [c.step(0.0, 0.0, 0.1) for _ in range(41)]
+    # asked for at samples 0 and 20, each move is applied from the next sample for 20 samples
+    assert us[0] == 0.0 and len(set(us[1:21])) == 1 and len(set(us[21:41])) == 1 and us[1] != us[21]
+    assert c.solves == 2
     with pytest.raises(MeasurementError):
         c.step(float("nan"), 0.0, 0.1)
     c.reset()
     assert c.solves == 0
+
+
+def test_applied_move_is_the_lqr_of_the_predicted_state(spec):
+    """Where nothing binds, the move applied from sample k+1 is the discrete LQR's of the model's
+    prediction of the state at k+1 (the state at k, the held move, one loop period: scipy's zoh)."""
+    dt = 1e-3
+    d = _tight()
+    c = MPC(MPCProblem(d, spec, dt, spec.motor_voltage_limit_V))
+    pb = c.problem
+    Ad, Bd = _independent_model(spec, pb.Ts)
+    K, _, _ = ct.dlqr(Ad, Bd, np.diag(d.Q), np.array([[d.R]]))
+    A1, B1 = _independent_model(spec, dt)
+    rng = np.random.default_rng(2)
+    r = 0.05
+    for _ in range(5):
+        x, th = r + rng.uniform(-0.02, 0.02), rng.uniform(-0.01, 0.01)
+        c.reset()
+        u_held = c.step(x, th, r)              # sample 0: asks for a solve, holds 0 V meanwhile
+        assert u_held == 0.0 and c.solves == 0
+        c.between_samples()
+        assert c.solves == 1
+        # the observer starts at rest with no disturbance: the state at 0 is (x - r, 0, theta, 0)
+        d0 = np.array([x - r, 0.0, th, 0.0])
+        u_ss = -a30_b3(spec) * r
+        d1 = A1 @ d0 + B1[:, 0] * (u_held - u_ss)
+        u_lqr = u_ss - float(K[0] @ d1)
+        assert abs(u_lqr) < 0.5 * pb.u_limit_V
+        assert c.u_lin == pytest.approx(u_lqr, abs=1e-5 * max(1.0, abs(u_lqr)))
+
+
+def test_solving_in_the_idle_time_changes_nothing(spec):
+    """between_samples (the rig loop's idle time) and the lazy solve at the next step: the same moves."""
+    ref = [0.0] * 30 + [0.2] * 70 + [0.25 + 0.001 * k for k in range(60)]
+    x = 0.01 * np.sin(np.arange(len(ref)) / 7.0)
+    th = 0.005 * np.cos(np.arange(len(ref)) / 5.0)
+    runs = []
+    for idle in (False, True):
+        c = MPCDesign().build(spec, 1e-3, spec.motor_voltage_limit_V)
+        us = []
+        for k, r in enumerate(ref):
+            us.append(c.step(float(x[k]), float(th[k]), r))
+            if idle:
+                c.between_samples()
+        runs.append((us, c.solves))
+    assert runs[0][0] == runs[1][0]
+    # the ramp asks for a solve every sample; only the idle run solves the last sample's too
+    assert runs[0][1] > 60 and runs[1][1] == runs[0][1] + 1
 
 
 def test_design_save_and_load_roundtrip(tmp_path, capsys):
