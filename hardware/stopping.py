@@ -159,6 +159,7 @@ def supervise(target, live: Live, *, grace_s: float = 1.0, hang_s: float | None 
         except BaseException as exc:  # noqa: BLE001 - handed to the main thread
             box["error"] = exc
         finally:
+            box["done"] = True       # before the wake-up: the thread is still alive for a moment after it
             try:
                 wsock.send(b"\0")    # wake the main thread: the loop has ended
             except OSError:
@@ -168,7 +169,7 @@ def supervise(target, live: Live, *, grace_s: float = 1.0, hang_s: float | None 
     try:
         worker.start()
         last_beat, last_change = live.beat[0], time.monotonic()
-        while worker.is_alive():
+        while "done" not in box:
             req = live.request
             timeout = check_s
             if req:
@@ -179,7 +180,7 @@ def supervise(target, live: Live, *, grace_s: float = 1.0, hang_s: float | None 
             except InterruptedError:
                 pass
             _drain(rsock)
-            if not worker.is_alive():
+            if "done" in box:
                 break
             now = time.monotonic()
             req = live.request

@@ -51,13 +51,15 @@ class Recording(VirtualBoard):
         self.closed = True
 
 
-def test_virtual_rig_reproduces_the_twin_run(spec, design_46):
-    """The same controller object on the virtual rig and in simulate() gives the same run."""
+@pytest.mark.parametrize("plant", ["nonlinear", "twin"])
+def test_virtual_rig_reproduces_the_twin_run(spec, design_46, plant):
+    """The same controller object on the virtual rig and in simulate() gives the same run
+    (the loop advances the board's plant in its idle time, simulate() in the step: the same steps)."""
     T = 2.0
     n = int(T / DT)
     ctrl = _ctrl(spec, design_46)
-    sim = simulate(spec, ctrl, Scenario(duration_s=T, reference=Reference(amplitude=0.2)), plant="nonlinear", seed=3)
-    b = VirtualBoard(spec, DT, plant="nonlinear", seed=3, noise_samples=n)
+    sim = simulate(spec, ctrl, Scenario(duration_s=T, reference=Reference(amplitude=0.2)), plant=plant, seed=3)
+    b = VirtualBoard(spec, DT, plant=plant, seed=3, noise_samples=n)
     r = run_loop(b, ctrl, spec, reference_m=sim.data["reference"],
                  options=LoopOptions(realtime=False, ramp_s=0.0, handle_signals=False))
     assert r.completed and r.samples == n
@@ -66,6 +68,51 @@ def test_virtual_rig_reproduces_the_twin_run(spec, design_46):
     # the board carries the wiring's polarity: its volts are the twin's with the sign flipped
     np.testing.assert_array_equal(r.data["board_V"], -sim.data["board_V"])
     assert np.max(np.abs(r.data["raw_counts"])) > 10   # it did move (29 counts with the Table 6.2 friction of issue 14)
+
+
+class WhereAdvanced(VirtualBoard):
+    """Counts the plant's advances made in the loop's idle time and those left to a read."""
+
+    def open(self):
+        super().open()
+        self.in_idle = self.in_read = 0
+        self.truths = []
+
+    def between_samples(self):
+        self.in_idle += self._owed
+        super().between_samples()
+
+    def read(self):
+        self.in_read += self._owed
+        out = super().read()
+        self.truths.append(self.truth())
+        return out
+
+
+def test_the_loop_advances_the_plant_outside_the_sample(spec, design_46):
+    """Every advance of a loop run happens in its idle time (none inside a read, which the
+    computation time covers); the stepped tick, which has no idle hook, advances at the read;
+    and the plant's true trajectory is the same either way."""
+    from ballbeam.hardware.tick import Ticker, TickOptions
+
+    n = 300
+    ref = np.full(n, 0.1)
+    a = WhereAdvanced(spec, DT, plant="twin", seed=2, noise_samples=n, theta0_rad=0.03)
+    r = run_loop(a, _ctrl(spec, design_46), spec, reference_m=ref,
+                 options=LoopOptions(realtime=False, ramp_s=0.0, handle_signals=False))
+    assert r.completed and a.in_idle == n - 1 and a.in_read == 0
+    b = WhereAdvanced(spec, DT, plant="twin", seed=2, noise_samples=n, theta0_rad=0.03)
+    ctrl = _ctrl(spec, design_46)
+    ctrl.reset()
+    t = Ticker(b, spec, DT, TickOptions(realtime=False, ramp_s=0.0))
+    t.start()
+    for k in range(n):
+        smp = t.tick()
+        t.send(ctrl.step(smp.x_m, smp.theta_rad, ref[k]), ref[k])
+    t.stop()
+    assert b.in_idle == 0 and b.in_read == n - 1
+    np.testing.assert_array_equal(np.array(a.truths), np.array(b.truths))
+    assert abs(a.truths[-1][0] - a.truths[0][0]) > 1e-3     # the ball did roll
 
 
 def test_realtime_run_logs_every_sample(spec, design_46, tmp_path):
