@@ -71,7 +71,9 @@ class LoopOptions:
         How long after a signal the loop may take to end before the process is ended.
     hang_timeout_s : float, optional
         A real board's call that has not returned for this long while running ends the
-        process (None: never). Only with ``handle_signals`` from the main thread.
+        process (None: never). Only with ``handle_signals`` from the main thread, which wakes
+        every ``hang_timeout_s / 4`` to check (on any board; with None only for a signal or
+        the loop's end: :func:`~ballbeam.hardware.stopping.supervise`).
     priority : bool
         Ask the OS for a real-time priority for the loop's thread (best effort; logged).
     encoder_sign : int
