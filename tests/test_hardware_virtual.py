@@ -200,6 +200,21 @@ def test_controller_exception_stops_with_zero(spec, tmp_path):
     assert r.samples == 51 and int(data["flags"][-1]) & FLAG_STOPPED
 
 
+class FailsBetweenSamples(Scripted):
+    """A controller whose idle-time work (between_samples, as the MPC's solve) fails once."""
+
+    def between_samples(self):
+        if self.k == self.at:
+            raise RuntimeError("solver crashed")
+
+
+def test_controller_idle_exception_stops_with_zero(spec, tmp_path):
+    r, data = _run_fault(spec, FailsBetweenSamples(50, lambda: None), tmp_path, realtime=False, handle_signals=False)
+    assert r.stop_reason == "controller_error" and "solver crashed" in r.stop_detail
+    # the failure comes after sample 49's output; sample 50 is read and written at 0 V, then the loop ends
+    assert r.samples == 51 and data["board_V"][-1] == 0.0 and data["board_V"][-2] != 0.0
+
+
 def test_nan_command_stops_with_zero(spec, tmp_path):
     r, _ = _run_fault(spec, Scripted(40, lambda: math.nan), tmp_path, realtime=False, handle_signals=False)
     assert r.stop_reason == "nonfinite_command" and r.samples == 41
