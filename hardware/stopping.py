@@ -125,7 +125,7 @@ def _wakeup_pair():
     w.setblocking(False)
     try:
         prev = signal.set_wakeup_fd(w.fileno(), warn_on_full_buffer=False)
-    except (ValueError, OSError):   # not possible here: the hang check's wake-ups still see the request
+    except (ValueError, OSError):   # refused: then timed wake-ups (every 0.25 s at most) see a request
         prev = None
     return r, w, prev
 
