@@ -71,7 +71,9 @@ class LoopOptions:
         How long after a signal the loop may take to end before the process is ended.
     hang_timeout_s : float, optional
         A real board's call that has not returned for this long while running ends the
-        process (None: never). Only with ``handle_signals`` from the main thread.
+        process (None: never). Only with ``handle_signals`` from the main thread, which wakes
+        every ``hang_timeout_s / 4`` to check (on any board; with None only for a signal or
+        the loop's end: :func:`~ballbeam.hardware.stopping.supervise`).
     priority : bool
         Ask the OS for a real-time priority for the loop's thread (best effort; logged).
     encoder_sign : int
@@ -157,6 +159,8 @@ class LoopResult:
     left_beam: bool = False
     deadline_misses: int = 0
     limits: dict = field(default_factory=dict)
+    idle_p99_us: float = 0.0    # the board's and controller's work in the loop's idle time (hardware/loop.py)
+    idle_max_us: float = 0.0
 
     @property
     def completed(self) -> bool:
@@ -177,6 +181,7 @@ class LoopResult:
                 "period_mean_us": self.period_mean_us, "lateness_p99_us": self.lateness_p99_us,
                 "computation_p50_us": self.computation_p50_us, "computation_p99_us": self.computation_p99_us,
                 "computation_max_us": self.computation_max_us, "cycle_p99_us": self.cycle_p99_us,
+                "idle_p99_us": self.idle_p99_us, "idle_max_us": self.idle_max_us,
                 "deadline_misses": self.deadline_misses, "pacing": self.pacing, "watchdog": self.watchdog,
                 "wall_time_s": self.wall_time_s}
 
