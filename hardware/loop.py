@@ -64,7 +64,7 @@ from .limits import HardLimits, check_hard_limits
 from .pacing import BoardPacer, SoftPacer
 from .realtime import WindowsTimer, check_cpu, pin, raise_priority, unpin
 from .safety import FLAG_OVERRUN, FLAG_STOPPED, SafetyLayer
-from .loop_types import LOG_COLUMNS, LoopOptions, LoopResult, software_version
+from .loop_types import ALPHA_AT, LOG_COLUMNS, LoopOptions, LoopResult, alpha_of, log_columns, software_version
 from .shutdown import ignore_sigint, restore_handlers, run_meta, shutdown_board
 from .stopping import Live, in_main_thread, supervise
 
@@ -173,6 +173,7 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
     sl = o.safety if o.safety is not None else SafetyLayer(spec, dt, ramp_s=o.ramp_s, dry_run=o.dry_run,
                                                            low_pass=o.low_pass)
     lim = spec.limits
+    beam_angle = alpha_of(spec)      # a lever-arm rig's log also carries the beam angle, alpha
 
     # preallocated columns
     c_t = [0.0] * n
@@ -218,7 +219,7 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
             want_hw = bool(o.realtime and board.hardware_clock)
             if o.log_path is not None:
                 from ballbeam.models.runlog import RunLogWriter
-                columns = list(LOG_COLUMNS) + [f"est_{k}" for k in est_names] + ["flags"]
+                columns = log_columns(spec) + [f"est_{k}" for k in est_names] + ["flags"]
                 m = run_meta(spec, controller, board.info(), cal, sl, dt, n, o.dry_run,
                           "hardware_clock" if want_hw else ("monotonic" if o.realtime else "none"),
                           o.watchdog_timeout_s, deadline_s, prio, meta, limits)
@@ -318,8 +319,10 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
                 starts[k] = t_serv
                 samples = k + 1
                 if write_row is not None:
-                    write_row([t_k, ref[k], exc_l[k], u_cmd, sent, u_m, counts, ai, x, th, late * 1e6, comp * 1e6,
-                               *ev, flags])
+                    row = [t_k, ref[k], exc_l[k], u_cmd, sent, u_m, counts, ai, x, th, late * 1e6, comp * 1e6, *ev, flags]
+                    if beam_angle is not None:
+                        row.insert(ALPHA_AT, beam_angle(th))
+                    write_row(row)
                 if on_sample is not None:
                     try:
                         on_sample(t_k, x, th, u_m, ref[k])
@@ -388,6 +391,8 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
             "raw_counts": np.asarray(c_cnt[:m]), "raw_ai_V": np.asarray(c_ai[:m]), "x": np.asarray(c_x[:m]),
             "theta": np.asarray(c_th[:m]), "late_us": np.asarray(c_late[:m]), "computation_us": np.asarray(c_comp[:m]),
             "flags": np.asarray(c_fl[:m], dtype=int)}
+    if beam_angle is not None:
+        data["alpha"] = np.array([beam_angle(v) for v in c_th[:m]])
     if est_names and est_rows:
         arr = np.asarray(est_rows[:m], dtype=float)
         for i, nm in enumerate(est_names):

@@ -12,11 +12,33 @@ import numpy as np
 
 from .safety import SafetyLayer
 
-__all__ = ["LoopOptions", "LoopResult", "LOG_COLUMNS", "software_version"]
+__all__ = ["LoopOptions", "LoopResult", "LOG_COLUMNS", "log_columns", "alpha_of", "ALPHA_AT", "software_version"]
 
 #: Columns of the bridge's run log before the controller's ``est_*`` states and the flags.
 LOG_COLUMNS = ("t", "reference", "e", "command_V", "board_V", "u", "raw_counts", "raw_ai_V", "x", "theta",
                "late_us", "computation_us")
+#: where a lever-arm rig's log puts ``alpha``, the beam angle (right after ``theta``, the servo's)
+ALPHA_AT = LOG_COLUMNS.index("theta") + 1
+
+
+def log_columns(spec) -> list[str]:
+    """The log's columns before the ``est_*`` states and the flags: :data:`LOG_COLUMNS`, and on a
+    lever-arm rig (``--spec bb01``) ``alpha`` after ``theta`` (the encoder reads the servo's angle)."""
+    cols = list(LOG_COLUMNS)
+    if alpha_of(spec) is not None:
+        cols.insert(ALPHA_AT, "alpha")
+    return cols
+
+
+def alpha_of(spec):
+    """``theta_rad -> alpha_rad``, the beam angle the linkage gives at a servo angle, on a lever-arm
+    rig (closed form, ``models.build_lever.beam_angle_rad``); None where the beam is on the shaft."""
+    if getattr(spec, "layout", "direct") != "lever_arm":
+        return None
+    from functools import partial
+
+    from ballbeam.models.build_lever import beam_angle_rad, lever_geometry
+    return partial(beam_angle_rad, lever_geometry(spec))
 
 
 def software_version() -> str:

@@ -39,6 +39,7 @@ from . import calibration as calib
 from .limits import HardLimits, check_hard_limits
 from .pacing import BoardPacer, SoftPacer
 from .safety import FLAG_OVERRUN, FLAG_STOPPED, SafetyLayer
+from .loop_types import ALPHA_AT
 
 __all__ = ["TickOptions", "Sample", "Ticker"]
 
@@ -177,7 +178,7 @@ class Ticker:
     def _open_log(self) -> None:
         from ballbeam.models.runlog import RunLogWriter
 
-        from .loop_types import LOG_COLUMNS
+        from .loop_types import alpha_of, log_columns
         from .shutdown import run_meta
         o = self.options
         pacing = "hardware_clock" if (o.realtime and o.hardware_clock and self.board.hardware_clock) else \
@@ -185,7 +186,8 @@ class Ticker:
         extra = {"controller": "stepped (hardware.tick.Ticker)", **dict(o.meta or {})}
         m = run_meta(self.spec, self, self.board.info(), self.cal, self.safety, self.dt_s, 0, False, pacing,
                   o.watchdog_timeout_s, o.deadline_s, "normal", extra, self.limits)
-        self.writer = RunLogWriter(o.log_path, list(LOG_COLUMNS) + ["flags"], m, flush_every_s=0.1,
+        self._alpha = alpha_of(self.spec)
+        self.writer = RunLogWriter(o.log_path, log_columns(self.spec) + ["flags"], m, flush_every_s=0.1,
                                    overwrite=o.overwrite_log)
         self.writer.open()
 
@@ -251,8 +253,11 @@ class Ticker:
                 flags |= FLAG_OVERRUN
             if sl.reason is not None:
                 flags |= FLAG_STOPPED
-            w.write_row([s.k * self.dt_s, reference_m, 0.0, motor_V, sent, self.motor_V(sent), s.counts, s.ai_V,
-                         s.x_m, s.theta_rad, s.late_s * 1e6, comp * 1e6, flags])
+            row = [s.k * self.dt_s, reference_m, 0.0, motor_V, sent, self.motor_V(sent), s.counts, s.ai_V,
+                   s.x_m, s.theta_rad, s.late_s * 1e6, comp * 1e6, flags]
+            if self._alpha is not None:
+                row.insert(ALPHA_AT, self._alpha(s.theta_rad))
+            w.write_row(row)
             self.rows += 1
         return sent
 

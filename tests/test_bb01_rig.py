@@ -125,6 +125,10 @@ def test_virtual_rig_reproduces_the_bb01_twin_run(bb01):
     for col in ("x", "theta", "u", "raw_counts", "raw_ai_V"):
         np.testing.assert_array_equal(r.data[col], sim.data[col], err_msg=col)
     assert np.max(np.abs(r.data["theta"])) > 0.05 and r.data["x"].max() > 0.8 * 0.05   # the servo moved the ball up to r
+    # the log's alpha, from the measured servo angle through the linkage in closed form, is the twin's true beam
+    # angle to within the encoder's quantum and the soft linkage's give (1.5e-4 rad measured, |alpha| up to 0.02)
+    assert np.max(np.abs(r.data["alpha"])) > 0.01
+    np.testing.assert_allclose(r.data["alpha"], sim.data["alpha"], atol=3e-4)
 
 
 def test_cli_rig_run_bb01_virtual(tmp_path, capsys):
@@ -136,6 +140,11 @@ def test_cli_rig_run_bb01_virtual(tmp_path, capsys):
     meta, data = read_log(log)
     assert meta["limits_in_force"]["ceiling"] == "bb01" and meta["controller"]["structure"] == "lever_lqr"
     assert "theta" in data and np.all(np.abs(data["theta"]) < load_spec("bb01").lever_arm.servo_angle_limit_rad)
+    from ballbeam.models.build_lever import beam_angle_rad, lever_geometry
+    geo = lever_geometry(load_spec("bb01"))
+    cols = list(data)
+    assert cols.index("alpha") == cols.index("theta") + 1          # the beam angle right after the servo's
+    np.testing.assert_allclose(data["alpha"], [beam_angle_rad(geo, v) for v in data["theta"]], rtol=1e-9, atol=1e-12)
 
 
 def test_cli_rig_run_bb01_refuses_a_thesis_preset_in_one_line(capsys):
