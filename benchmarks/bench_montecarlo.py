@@ -1,9 +1,12 @@
 """Benchmark: 1000 perturbed twins for 20 s each under one vectorised controller (mujoco.batch).
 
 Prints the wall time of the batch loop, the fraction that settle and the spread of the
-metrics. Target (issue 4): at most 2 minutes on the 2-core development machine.
+metrics, and the loop's rate as a fraction of the open-loop ``mujoco.rollout`` floor at the same
+physics step on the same threads (``bench_robustness.floor_rate``, the ball at rest under 0 V).
+Targets: at most 2 minutes on the 2-core development machine (issue 4); at the default physics
+step, at least the fraction of its floor that the 1 ms run had (issue 14).
 
-    python benchmarks/bench_montecarlo.py [--nsim 1000] [--duration 20] [--controller 4.6]
+    python benchmarks/bench_montecarlo.py [--nsim 1000] [--duration 20] [--controller 4.6] [--physics-dt S]
 """
 
 from __future__ import annotations
@@ -18,20 +21,33 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--controller", default="4.6")
     ap.add_argument("--threads", type=int, default=0)
+    ap.add_argument("--physics-dt", type=float, default=None,
+                    help="physics step (s) (default: the plants' DEFAULT_PHYSICS_DT_S)")
     args = ap.parse_args(argv)
 
+    from bench_robustness import floor_rate
+
     from ballbeam.control.presets import preset
+    from ballbeam.models import model as mm
     from ballbeam.models.spec import load_spec
+    from ballbeam.twin.batch_loop import cores, physics_step_s
     from ballbeam.twin.montecarlo import monte_carlo
 
     spec = load_spec()
+    h = physics_step_s(args.physics_dt)
+    threads = args.threads or cores()
+    steps = args.nsim * round(args.duration / h)
+    floor_s = steps / floor_rate(mm.load_model(spec, timestep_s=h), threads)
     t0 = time.perf_counter()
     res = monte_carlo(spec, preset(spec, args.controller), nsim=args.nsim, duration_s=args.duration,
-                      nthread=args.threads)
+                      nthread=threads, physics_dt_s=h)
     total = time.perf_counter() - t0
     s = res.summary()
-    print(f"{args.nsim} twins x {args.duration:g} s, {args.controller}: batch loop {res.wall_time_s:.1f} s, "
-          f"total {total:.1f} s ({args.nsim * args.duration / res.wall_time_s:.0f} simulated s per s)")
+    print(f"{args.nsim} twins x {args.duration:g} s, {args.controller}, {h * 1e3:g} ms physics, {threads} threads: "
+          f"batch loop {res.wall_time_s:.1f} s, total {total:.1f} s "
+          f"({args.nsim * args.duration / res.wall_time_s:.0f} simulated s per s)")
+    print(f"  floor (mujoco.rollout open loop, at rest, same step and threads): {floor_s:.1f} s; the loop runs at "
+          f"{100 * floor_s / res.wall_time_s:.0f} % of the floor's rate")
     print(f"  settle to 5 %: {100 * s['fraction_settled']:.1f} %, reach an end stop: {100 * s['fraction_left_beam']:.1f} %")
     for k in ("settling_time_5_s", "overshoot_percent", "steady_state_error_m", "tilt_range_deg", "rms_voltage_V"):
         if k in s:

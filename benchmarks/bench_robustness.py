@@ -3,8 +3,9 @@
 One controller, one family (``parameters``, today's Monte Carlo), NSIM x DURATION s, on
 WORKERS cores, all in one run:
 
-1. the floor: open-loop ``mujoco.rollout`` of the same model at its default physics step on
-   WORKERS threads (a sample of the steps, scaled to NSIM x DURATION);
+1. the floor: open-loop ``mujoco.rollout`` of the same model at the same physics step (default:
+   the plants' ``DEFAULT_PHYSICS_DT_S``, 0.25 ms) on WORKERS threads (a sample of the steps,
+   scaled to NSIM x DURATION), at rest and replaying 20 closed-loop twins' voltages;
 2. ``local``: the study's chunk loop on ``mujoco.batch`` with WORKERS threads;
 3. ``ray``: the same chunks as Ray tasks on a local instance of WORKERS CPUs; Ray's start-up
    is reported apart from the run, and the scheduler overhead is the run's wall time less
@@ -12,7 +13,7 @@ WORKERS cores, all in one run:
 4. the per-task cost: many one-simulation, 10 ms tasks on Ray (model load, batch set-up,
    scheduling), from which the chunk size that keeps the overhead under 5 % follows.
 
-    python benchmarks/bench_robustness.py [--nsim 1000] [--duration 20] [--workers 2] [--controller 4.6]
+    python benchmarks/bench_robustness.py [--nsim 1000] [--duration 20] [--workers 2] [--controller 4.6] [--physics-dt S]
 
 The targets (issue 15): local >= 80 % of the floor's rate; ray within 10 % of local. Figures
 on a shared machine are noisy.
@@ -64,15 +65,19 @@ def main(argv=None) -> int:
     ap.add_argument("--controller", default="4.6")
     ap.add_argument("--chunk-size", type=int, default=None, help="Ray chunk (default nsim / workers)")
     ap.add_argument("--no-ray", action="store_true")
+    ap.add_argument("--physics-dt", type=float, default=None,
+                    help="physics step (s) of the floor and the study (default: the plants' DEFAULT_PHYSICS_DT_S)")
     args = ap.parse_args(argv)
 
     from ballbeam.models import model as mm
     from ballbeam.models.spec import load_spec
+    from ballbeam.twin.batch_loop import physics_step_s
     from ballbeam.twin.robustness.study import StudyOptions, run_study
 
     spec = load_spec()
-    model = mm.load_model(spec)
-    h = model.opt.timestep
+    h = physics_step_s(args.physics_dt)
+    model = mm.load_model(spec, timestep_s=h)
+    nsub = round(1.0 / spec.sampling.control_rate_Hz / h)
     steps = args.nsim * round(args.duration / h)
     rate = floor_rate(model, args.workers)
     floor_s = steps / rate
@@ -85,12 +90,13 @@ def main(argv=None) -> int:
     from ballbeam.twin.robustness.chunk import ChunkTask, run_chunk
     rec: list = []
     run_chunk(ChunkTask(spec=spec, controller=args.controller, family="parameters", seed=0, start=0, stop=20,
-                        duration_s=args.duration), controls_out=rec)
-    rate_busy = floor_rate(model, args.workers, controls=np.stack(rec, axis=1))
+                        duration_s=args.duration, physics_dt_s=h), controls_out=rec)
+    rate_busy = floor_rate(model, args.workers, controls=np.repeat(np.stack(rec, axis=1), nsub, axis=1))
     floor_busy_s = steps / rate_busy
     print(f"floor, replaying closed-loop voltages: {rate_busy / 1e3:.0f}k steps/s -> {floor_busy_s:.1f} s")
 
-    base = dict(controllers=(args.controller,), families=("parameters",), nsim=args.nsim, duration_s=args.duration)
+    base = dict(controllers=(args.controller,), families=("parameters",), nsim=args.nsim, duration_s=args.duration,
+                physics_dt_s=h)
     loc = run_study(spec, StudyOptions(engine="local", workers=args.workers, **base))
     lt = loc.timing["run_s"]
     print(f"local: {lt:.1f} s ({steps / lt / 1e3:.0f}k steps/s, {100 * floor_s / lt:.0f} % of the floor's rate, "
@@ -119,7 +125,7 @@ def main(argv=None) -> int:
         # per-task cost: one-simulation tasks of 10 ms
         nt = 20 * args.workers
         tiny = run_study(spec, StudyOptions(engine="ray", workers=args.workers, chunk_size=1, controllers=(args.controller,),
-                                            families=("parameters",), nsim=nt, duration_s=0.01))
+                                            families=("parameters",), nsim=nt, duration_s=0.01, physics_dt_s=h))
         per_task = tiny.timing["run_s"] * args.workers / nt
         per_sim_s = compute / args.nsim
         chunk5 = math.ceil(per_task / (0.05 * per_sim_s))

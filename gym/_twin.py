@@ -21,6 +21,9 @@ from dataclasses import replace
 
 import numpy as np
 
+from ballbeam.twin.batch_loop import DelayLine, true_state
+from ballbeam.twin.batch_loop import cores as _cores
+
 __all__ = ["ScalarTwin", "BatchTwin", "RateFilter", "physics_step_s", "noise_spec", "RATE_CUTOFF_HZ"]
 
 #: The corner of the filtered differences the state-feedback controllers use (Hz): the default of
@@ -227,9 +230,9 @@ class BatchTwin:
         self.obs = np.zeros((n, 4))
         self.at_stop = np.zeros(n, dtype=bool)
         self.max_abs_theta = np.zeros(n)
-        # computation delay: q whole periods (a shift register of motor volts), r physics steps
+        # computation delay: q whole periods (the batched loop's delay line of motor volts), r physics steps
         self.delay_q, self.delay_r = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
-        self._line = np.zeros((n, 1))
+        self._line = DelayLine(self.delay_q)
         self._w_last = np.zeros(n)          # the plant's last input (motor volts + noise), for the r-step hold
 
     def _chain(self, ids: np.ndarray):
@@ -271,11 +274,7 @@ class BatchTwin:
             self.pos_n[i], self.ang_n[i], self.in_n[i] = sc.position_noise_V, sc.angle_noise_rad, sc.input_noise_V
         D = np.zeros(ids.size, dtype=np.int64) if delay_steps is None else np.asarray(delay_steps, dtype=np.int64)
         self.delay_q[ids], self.delay_r[ids] = np.divmod(D, self.nsub)
-        if self.delay_q.max() + 1 > self._line.shape[1]:
-            grown = np.zeros((self.nsim, int(self.delay_q.max()) + 1))
-            grown[:, :self._line.shape[1]] = self._line
-            self._line = grown
-        self._line[ids] = 0.0
+        self._line.set_delay(ids, self.delay_q[ids])
         self._w_last[ids] = 0.0
         self.k[ids] = 0
         ch = self._chain(ids)
@@ -289,10 +288,8 @@ class BatchTwin:
         self._sense(ids, xs, ths, first=True)
 
     def _along(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(x along the beam, theta) from qpos of shape (n, m, nq): the plant's ``ball_x_m`` in numpy."""
-        th = q[:, :, self.ix.hinge_qpos]
-        bq = self.ix.ball_qpos
-        return self._mm.ball_x_m(th, q[:, :, bq], q[:, :, bq + 2], self._origin, np), th
+        """(x along the beam, theta) from qpos of shape (n, m, nq)."""
+        return true_state(q, self.ix, self._origin)
 
     def _sense(self, ids: np.ndarray, xs: np.ndarray, ths: np.ndarray, first: bool = False) -> None:
         """The chain's sensor path, the calibration and the rates over the ticks of xs, ths (n, m)."""
@@ -328,22 +325,14 @@ class BatchTwin:
         ctrl = np.empty((n, m * ns, 1))
         k0 = self.k[ids] - 1          # the input noise of the sample sensed last
         self._feed.cols = (self.in_n[ids, k0 + j] for j in range(m))
-        q, r = self.delay_q[ids], self.delay_r[ids]
-        delayed = bool(q.any())
-        line = self._line[ids] if delayed else None
-        rows = np.arange(n)
+        r = self.delay_r[ids]
+        line = self._line
         w_prev = self._w_last[ids]
         hold = bool(r.any())
         sub = np.arange(ns)[None, :]
         for j in range(m):
             bo, u = ch.actuate(ch.condition(b_cmd))
-            if delayed:               # q whole periods: u of q ticks ago
-                line[:, 1:] = line[:, :-1]
-                line[:, 0] = u
-                u_in = line[rows, q]
-            else:
-                u_in = u
-            w = u_in + ch.input_noise()
+            w = line.push(u, ids) + ch.input_noise()     # q whole periods: u of q ticks ago
             if hold:                  # the first r physics steps of the period hold the last input
                 ctrl[:, j * ns:(j + 1) * ns, 0] = np.where(sub < r[:, None], w_prev[:, None], w[:, None])
             else:
@@ -351,8 +340,6 @@ class BatchTwin:
             w_prev = w
         self.cmd_state[ids] = ch.state
         self._w_last[ids] = w_prev
-        if delayed:
-            self._line[ids] = line
         self.board_V[ids], self.motor_V[ids] = bo, u
         rec = self.batch.rollout(m * ns, control=ctrl, control_spec=self._ctrl_spec, record=("qpos",), ids=ids)["qpos"]
         xs, ths = self._along(rec[:, ns - 1::ns])
@@ -360,11 +347,3 @@ class BatchTwin:
 
     def physics_ticks(self) -> int:
         return int(self.k.sum()) * self.nsub
-
-
-def _cores() -> int:
-    import os
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not on every platform
-        return max(1, os.cpu_count() or 1)

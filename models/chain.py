@@ -274,12 +274,17 @@ class BatchChain:
     """The signal chain of :class:`SignalChain` and :class:`CommandConditioner` on numpy arrays,
     one element per simulation, with noise drawn sample by sample from ``rng``.
 
+    The same arithmetic as the scalar evaluators, written in place on buffers of the chain (no
+    temporaries a tick): the arrays :meth:`sense` and :meth:`actuate` return are those buffers,
+    valid until the next call.
+
     Parameters
     ----------
     constants : ChainConstants
     nsim : int
     rng : numpy.random.Generator
-        Draws the position noise in :meth:`sense` and the input noise in :meth:`input_noise`.
+        Draws the position noise in :meth:`sense` and the input noise in :meth:`input_noise`
+        (anything with ``standard_normal(n)``).
     sensor_gain_factor : float or (nsim,) array
         Each simulation's sensor gain relative to the nominal one (its calibration keeps the
         nominal); the noise is the nominal sensor's.
@@ -287,9 +292,11 @@ class BatchChain:
 
     def __init__(self, constants: ChainConstants, nsim: int, rng: np.random.Generator, sensor_gain_factor=1.0):
         self.c = constants
-        self.nsim = int(nsim)
+        self.nsim = n = int(nsim)
         self.rng = rng
         self.gain_V = constants.sensor_gain_V * np.asarray(sensor_gain_factor, dtype=float)
+        self._v, self._nz, self._ai, self._counts = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+        self._b, self._bo, self._u = np.empty(n), np.empty(n), np.empty(n)
         self.reset()
 
     def reset(self, x0_m: float = 0.0) -> None:
@@ -302,39 +309,64 @@ class BatchChain:
         """(encoder counts, analog-input volts) for the true positions and angles (the encoder
         zeroed at theta = 0; no angle noise)."""
         c = self.c
-        v = self.gain_V * (c.sensor_centre - x_m / c.length_m)
+        v = self._v
+        np.divide(x_m, c.length_m, out=v)           # gain (centre - x / L)
+        np.subtract(c.sensor_centre, v, out=v)
+        np.multiply(self.gain_V, v, out=v)
         if c.position_noise_V:
-            v = v + self.rng.standard_normal(self.nsim) * c.position_noise_V
+            v += np.multiply(self.rng.standard_normal(self.nsim), c.position_noise_V, out=self._nz)
         a = c.sensor_alpha
-        vs = a * self.v_sen + (1 - a) * v
+        vs = self.v_sen * a                          # a v_sen + (1 - a) v
+        vs += np.multiply(v, 1 - a, out=v)
         self.v_sen = vs
         if c.adc:
-            code = np.floor(np.clip(vs, -c.ai_range_V, c.ai_range_V) / c.ai_lsb_V + 0.5)
-            vs = np.minimum(code, c.ai_top) * c.ai_lsb_V
-        counts = theta_rad * c.counts_per_rad
+            ai = self._ai
+            _quantise(vs, c.ai_range_V, c.ai_lsb_V, c.ai_top, ai)
+            vs = ai
+        counts = np.multiply(theta_rad, c.counts_per_rad, out=self._counts)
         if c.encoder:
-            counts = np.floor(counts + 0.5)
+            counts += 0.5
+            np.floor(counts, out=counts)
         return counts, vs
 
     def condition(self, board_V: np.ndarray) -> np.ndarray:
         """The command limit and low-pass (:class:`CommandConditioner`); NaN becomes 0 V."""
         c = self.c
-        b = np.clip(board_V, -c.command_limit_V, c.command_limit_V)
-        b = np.where(b != b, 0.0, b)
+        b = self._b
+        np.maximum(board_V, -c.command_limit_V, out=b)   # clip
+        np.minimum(b, c.command_limit_V, out=b)
+        np.copyto(b, 0.0, where=b != b)
         a = c.command_alpha
-        self.state = a * self.state + (1 - a) * b
-        return self.state
+        st = self.state * a                              # a state + (1 - a) b
+        st += np.multiply(b, 1 - a, out=b)
+        self.state = st
+        return st
 
     def actuate(self, board_V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(board output after the converter, motor voltage) for board commands."""
         c = self.c
         b = board_V
         if c.dac:
-            code = np.floor(np.clip(b, -c.ao_range_V, c.ao_range_V) / c.ao_lsb_V + 0.5)
-            b = np.minimum(code, c.ao_top) * c.ao_lsb_V
-        return b, np.clip(b * c.amplifier_gain, -c.amplifier_max_V, c.amplifier_max_V)
+            b = _quantise(b, c.ao_range_V, c.ao_lsb_V, c.ao_top, self._bo)
+        u = np.multiply(b, c.amplifier_gain, out=self._u)
+        np.maximum(u, -c.amplifier_max_V, out=u)
+        np.minimum(u, c.amplifier_max_V, out=u)
+        return b, u
 
     def input_noise(self) -> np.ndarray | float:
         """The noise on the motor voltage of this sample (V)."""
         c = self.c
         return self.rng.standard_normal(self.nsim) * c.input_noise_V if c.input_noise_V else 0.0
+
+
+def _quantise(v, range_V, lsb_V, top, out):
+    """A converter: clip to the range, round to the nearest code, clamp at the top code, back to volts
+    (``min(floor(clip(v) / lsb + 0.5), top) lsb``), into ``out``."""
+    np.maximum(v, -range_V, out=out)
+    np.minimum(out, range_V, out=out)
+    out /= lsb_V
+    out += 0.5
+    np.floor(out, out=out)
+    np.minimum(out, top, out=out)
+    out *= lsb_V
+    return out

@@ -1,11 +1,14 @@
 """Monte-Carlo over mujoco.batch: the batch's simulations are the scalar twin's, perturbed."""
 
+import json
+
 import numpy as np
 import pytest
 
 from ballbeam.control.deadzone import DeadZoneCompensator
 from ballbeam.control.presets import preset
 from ballbeam.control.runtime import make_controller
+from ballbeam.models.build import DEFAULT_PHYSICS_DT_S
 from ballbeam.twin.montecarlo import Perturbation, monte_carlo
 from ballbeam.twin.scenario import Reference, Scenario
 from ballbeam.twin.sim import Chain, simulate
@@ -13,15 +16,18 @@ from ballbeam.twin.sim import Chain, simulate
 NONE = Perturbation(0, 0, 0, 0, 0, 0)
 
 
-def test_unperturbed_batch_equals_the_scalar_twin(spec):
+@pytest.mark.parametrize("physics_dt_s", [None, 1e-3])
+def test_unperturbed_batch_equals_the_scalar_twin(spec, physics_dt_s):
     # with no perturbation and no noise, every simulation of the batch is the scalar twin run, bit for
-    # bit: the same signal-chain constants (models.chain), the same physics, the same controller
+    # bit: the same signal-chain constants (models.chain), the same physics at the same step (the
+    # plants' default, or --physics-dt 0.001), the same controller
     d = preset(spec, "4.4.2")
     res = monte_carlo(spec, d, nsim=3, duration_s=2.0, perturbation=NONE, noise=False, nthread=1, record_every=1,
-                      keep_traces=True)
+                      keep_traces=True, physics_dt_s=physics_dt_s)
+    assert res.physics_dt_s == (physics_dt_s or DEFAULT_PHYSICS_DT_S)
     ctrl = make_controller(d, 1e-3, spec.motor_voltage_limit_V, deadzone=DeadZoneCompensator())
     run = simulate(spec, ctrl, Scenario(duration_s=2.0, reference=Reference(amplitude=0.2)), plant="twin",
-                   chain=Chain(noise=False, physics_dt_s=1e-3))   # the batch runs at the MJCF's 1 ms step
+                   chain=Chain(noise=False, physics_dt_s=physics_dt_s))
     for k, col in (("x", "x_true"), ("theta", "theta_true"), ("u", "u")):
         for i in range(3):
             assert np.array_equal(res.traces[k][:, i], run.data[col]), (k, i)
@@ -60,5 +66,17 @@ def test_the_friction_draw_scales_both_coulomb_levels(spec):
         sp = spec.with_values({"motor_friction.coulomb_positive_N_m": cp, "motor_friction.coulomb_negative_N_m": cn})
         ctrl = make_controller(d, 1e-3, spec.motor_voltage_limit_V, deadzone=DeadZoneCompensator())
         run = simulate(sp, ctrl, Scenario(duration_s=1.0, reference=Reference(amplitude=0.2)), plant="twin",
-                       chain=Chain(noise=False, physics_dt_s=1e-3))
+                       chain=Chain(noise=False))
         np.testing.assert_allclose(res.traces["theta"][:, i], run.data["theta_true"], rtol=0, atol=1e-9)
+
+
+def test_the_command_reports_its_physics_step(capsys):
+    from ballbeam.tools.cli import main
+
+    args = ["montecarlo", "--nsim", "2", "--duration", "0.5", "--no-progress", "--json"]
+    assert main(args) == 0 and json.loads(capsys.readouterr().out)["physics_dt_s"] == DEFAULT_PHYSICS_DT_S
+    assert main(args + ["--physics-dt", "0.0005"]) == 0
+    assert json.loads(capsys.readouterr().out)["physics_dt_s"] == 0.0005
+    assert main(args + ["--physics-dt", "0.0007"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "divisor of the control period" in err

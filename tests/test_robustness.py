@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from ballbeam.models.build import DEFAULT_PHYSICS_DT_S
 from ballbeam.tools.cli import main
 from ballbeam.twin.robustness.chunk import ChunkTask, run_chunk
 from ballbeam.twin.robustness.families import (FAMILIES, MAX_DELAY_STEPS, PARAMETERS, asymmetric_friction, draw_sim,
@@ -127,6 +128,8 @@ BASE = ["robustness", "--controllers", "4.6", "--families", "noise", "--nsim", "
     (["--address", "127.0.0.1:6379"], "needs --engine ray"),
     (["--workers", "-1"], "--workers"),
     (["--duration", "nan"], "finite"),
+    (["--physics-dt", "0.0003"], "divisor of the control period"),
+    (["--physics-dt", "0"], "--physics-dt"),
 ])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, extra, words):
     out = tmp_path / "o"
@@ -157,4 +160,16 @@ def test_the_command_writes_runs_leaderboard_and_plots(tmp_path, capsys):
     assert {e["controller"] for e in d["leaderboard"]["entries"]} == {"4.6", "pid"}
     md = (out / "leaderboard.md").read_text()
     assert "| noise | delay |" in md
+    assert d["physics_dt_s"] == d["leaderboard"]["physics_dt_s"] == DEFAULT_PHYSICS_DT_S   # the plants' step
+    assert f"Physics step {1e3 * DEFAULT_PHYSICS_DT_S:g} ms." in md
     assert len(d["plots"]) == 4 and all((out / p.split("/")[-1]).stat().st_size > 1000 for p in d["plots"])
+
+
+def test_the_physics_step_changes_the_physics_not_the_draws(spec, tmp_path, capsys):
+    kw = dict(spec=spec, controller="4.6", family="all", seed=1, start=0, stop=3, duration_s=1.0)
+    fine, coarse = run_chunk(ChunkTask(**kw)), run_chunk(ChunkTask(physics_dt_s=1e-3, **kw))
+    for a, b in zip(fine, coarse):
+        assert {k: a[k] for k in ("seed",) + PARAMETERS} == {k: b[k] for k in ("seed",) + PARAMETERS}
+        assert a["rms_voltage_V"] != b["rms_voltage_V"]
+    rc = main(BASE + ["--physics-dt", "0.0005", "--no-plots", "--json", "--out", str(tmp_path / "o")])
+    assert rc == 0 and json.loads(capsys.readouterr().out)["physics_dt_s"] == 0.0005

@@ -22,6 +22,10 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
     p.add_argument("--spread", type=float, default=1.0, help="scale all relative standard deviations by this")
     p.add_argument("--seed", type=int, default=0, help="seed of the parameter draws and the noise")
     p.add_argument("--threads", type=int, default=0, help="batch threads (0: all cores)")
+    from ballbeam.models.build import DEFAULT_PHYSICS_DT_S
+    p.add_argument("--physics-dt", type=float, default=None, metavar="S",
+                   help="physics step of the twins (s), a divisor of the control period "
+                        f"(default: the plants' step, models.build.DEFAULT_PHYSICS_DT_S = {1e3 * DEFAULT_PHYSICS_DT_S:g} ms)")
     p.add_argument("--deadzone-comp", choices=["on", "off"], default="on",
                    help="compensate the motor's dead zone with the Table 6.2 lookup (Sec. 6.3)")
     p.add_argument("--engine", choices=["local", "ray"], default="local",
@@ -39,7 +43,7 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
 
 
 def run(args) -> int:
-    from ._validate import check_args, check_spec_rate
+    from ._validate import check_args, check_spec_rate, physics_dt
     check_args(args)
     from dataclasses import asdict, fields
 
@@ -56,8 +60,9 @@ def run(args) -> int:
         raise ScenarioError("--spread must not be negative")
     spec = load_spec(args.spec)
     check_spec_rate(spec, None, args.duration, copies=args.nsim, bytes_per_sample=24)   # x, theta, u per twin
-    Scenario(duration_s=args.duration, reference=Reference(amplitude=args.reference)).validate(
-        spec, 1.0 / spec.sampling.control_rate_Hz)
+    dt = 1.0 / spec.sampling.control_rate_Hz
+    Scenario(duration_s=args.duration, reference=Reference(amplitude=args.reference)).validate(spec, dt)
+    h = physics_dt(args.physics_dt, dt)
     pert = Perturbation(**{f.name: getattr(Perturbation(), f.name) * args.spread for f in fields(Perturbation)})
     if args.engine == "ray":
         _check_ray(args)
@@ -65,12 +70,12 @@ def run(args) -> int:
     print(f"montecarlo: running {args.nsim} twins x {args.duration:g} s under {args.controller} "
           f"({args.engine} engine) ...", file=sys.stderr, flush=True)
     if args.engine == "ray":
-        res = _run_ray(args, spec, pert)
+        res = _run_ray(args, spec, pert, h)
     else:
         with progress_bar(f"{args.nsim} twins", unit="step", enabled=not args.no_progress) as bar:
             res = monte_carlo(spec, preset(spec, args.controller), nsim=args.nsim, duration_s=args.duration,
                               reference_m=args.reference, perturbation=pert, seed=args.seed, nthread=args.threads,
-                              deadzone_comp=args.deadzone_comp == "on", progress=bar)
+                              deadzone_comp=args.deadzone_comp == "on", physics_dt_s=h, progress=bar)
     out = {"controller": args.controller, "perturbation": asdict(pert), **res.summary()}
     for k, v in out.items():
         if isinstance(v, dict) and "median" in v and k in res.metrics:
@@ -79,7 +84,7 @@ def run(args) -> int:
         print(json.dumps(out))
         return 0
     print(f"{args.nsim} twins, {args.controller}, {args.duration:g} s, reference {args.reference} m: "
-          f"{100 * out['fraction_settled']:.1f} % settle to 5 %, {100 * out['fraction_left_beam']:.1f} % reach an end stop "
+          f"{1e3 * out['physics_dt_s']:g} ms physics: {100 * out['fraction_settled']:.1f} % settle to 5 %, {100 * out['fraction_left_beam']:.1f} % reach an end stop "
           f"({res.wall_time_s:.1f} s wall)")
     for k, v in out.items():
         if k in ("step_count", "steps_settled_5"):
@@ -106,9 +111,9 @@ def _check_ray(args) -> None:
         raise UserError(str(exc)) from None
 
 
-def _run_ray(args, spec, pert):
+def _run_ray(args, spec, pert, physics_dt_s):
     """The perturbed twins as Ray tasks (the robustness study's ``parameters`` family)."""
-    from ballbeam.twin.montecarlo import _cores
+    from ballbeam.twin.batch_loop import cores as _cores
     from ballbeam.twin.robustness.engines import EngineError
     from ballbeam.twin.robustness.study import StudyOptions, as_monte_carlo, run_study
 
@@ -117,7 +122,8 @@ def _run_ray(args, spec, pert):
     try:
         so = StudyOptions(controllers=(args.controller,), families=("parameters",), nsim=args.nsim,
                           duration_s=args.duration, seed=args.seed, reference_m=args.reference, engine="ray",
-                          workers=args.workers or _cores(), address=args.address, perturbation=pert)
+                          workers=args.workers or _cores(), address=args.address, perturbation=pert,
+                          physics_dt_s=physics_dt_s)
         with progress_bar(f"{args.nsim} twins", unit="sim", enabled=not args.no_progress) as bar:
             return as_monte_carlo(run_study(spec, so, progress=bar), args.duration)
     except EngineError as exc:

@@ -28,6 +28,10 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
                    help="join this Ray cluster (e.g. HEAD:6379 or 'auto'); default: start a local one")
     p.add_argument("--chunk-size", type=int, default=None,
                    help="simulations per chunk (default: all of a controller and family locally, nsim/workers on Ray)")
+    from ballbeam.models.build import DEFAULT_PHYSICS_DT_S
+    p.add_argument("--physics-dt", type=float, default=None, metavar="S",
+                   help="physics step of the twins (s), a divisor of the control period "
+                        f"(default: the plants' step, models.build.DEFAULT_PHYSICS_DT_S = {1e3 * DEFAULT_PHYSICS_DT_S:g} ms)")
     p.add_argument("--out", required=True, help="folder for runs.csv, leaderboard.md and the plots")
     p.add_argument("--overwrite", action="store_true", help="write into a non-empty --out (default: refuse)")
     p.add_argument("--no-plots", action="store_true", help="skip the box plots")
@@ -41,7 +45,7 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
 def run(args) -> int:
     from pathlib import Path
 
-    from ._validate import check_args, check_spec_rate, integer
+    from ._validate import check_args, check_spec_rate, integer, physics_dt
     from .cli import UserError
 
     check_args(args)
@@ -68,6 +72,7 @@ def run(args) -> int:
     spec = load_spec(args.spec)
     dt = check_spec_rate(spec, None, args.duration, copies=min(args.nsim, 100000), bytes_per_sample=2.4)
     Scenario(duration_s=args.duration, reference=Reference(amplitude=args.reference)).validate(spec, dt)
+    h = physics_dt(args.physics_dt, dt)
     opts = ControllerOptions(voltage_limit_V=spec.motor_voltage_limit_V, deadzone_comp="on")
     for c in controllers:       # each name builds here, before any work (DesignError: one line)
         build_controller(c, spec, dt, opts)
@@ -78,7 +83,7 @@ def run(args) -> int:
         except EngineError as exc:
             raise UserError(str(exc)) from None
 
-    from ballbeam.twin.montecarlo import _cores
+    from ballbeam.twin.batch_loop import cores as _cores
     from ballbeam.twin.robustness import StudyOptions, run_study, write_runs_csv
     from ballbeam.twin.robustness.engines import EngineError
     from ballbeam.twin.robustness.leaderboard import leaderboard, leaderboard_markdown
@@ -89,7 +94,7 @@ def run(args) -> int:
     workers = args.workers or _cores()
     so = StudyOptions(controllers=controllers, families=families, nsim=args.nsim, duration_s=args.duration,
                       seed=args.seed, reference_m=args.reference, engine=args.engine, workers=workers,
-                      address=args.address, chunk_size=args.chunk_size)
+                      address=args.address, chunk_size=args.chunk_size, physics_dt_s=h)
     try:
         with progress_bar(f"{len(controllers) * len(families) * args.nsim} twins", unit="sim",
                           enabled=not args.no_progress) as bar:
@@ -98,16 +103,17 @@ def run(args) -> int:
         raise UserError(str(exc)) from None
     out.mkdir(parents=True, exist_ok=True)
     write_runs_csv(out / "runs.csv", res.rows)
-    board = leaderboard(res.rows, controllers, families)
+    board = leaderboard(res.rows, controllers, families, physics_dt_s=res.physics_dt_s)
     (out / "leaderboard.md").write_text(leaderboard_markdown(board), encoding="utf-8")
     plots = [] if args.no_plots else [str(p) for p in box_plots(res.rows, controllers, families, out)]
     if args.json:
         print(json.dumps({"wall_time_s": res.wall_time_s, "engine": res.engine, "workers": workers,
                           "chunk_size": res.chunk_size, "tasks": res.ntasks, "timing": res.timing,
-                          "nsim": args.nsim, "seed": args.seed, "leaderboard": board,
+                          "nsim": args.nsim, "seed": args.seed, "physics_dt_s": res.physics_dt_s, "leaderboard": board,
                           "runs_csv": str(out / "runs.csv"), "plots": plots}))
         return 0
-    print(f"{len(res.rows)} twins on {res.engine} ({workers} workers, chunks of {res.chunk_size}): "
+    print(f"{len(res.rows)} twins on {res.engine} ({workers} workers, chunks of {res.chunk_size}, "
+          f"{1e3 * res.physics_dt_s:g} ms physics): "
           f"{res.wall_time_s:.1f} s wall; wrote {out / 'runs.csv'}, {out / 'leaderboard.md'}"
           + (f" and {len(plots)} plots" if plots else ""))
     print(leaderboard_markdown(board), end="")

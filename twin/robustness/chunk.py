@@ -5,12 +5,11 @@ from its own generator (:func:`~.families.draw_sim`), every per-simulation numbe
 array element of its own, and the physics of a ``mujoco.batch`` simulation is its own
 ``MjData``: so a simulation's result does not depend on which chunk, thread or process ran it.
 
-The loop is :func:`ballbeam.twin.montecarlo.monte_carlo`'s (true state -> the numpy signal
-chain :class:`~ballbeam.models.chain.BatchChain` -> calibration -> controller -> command
-conditioning -> converter and amplifier -> the motor), with three additions the families need:
-per-simulation converter and encoder resolutions (the chain constants as arrays), a command
-history for the computation delay, and a constant hinge torque for asymmetric friction
-(:func:`~.families.asymmetric_friction`).
+The loop is :func:`ballbeam.twin.batch_loop.run_loop`, Monte Carlo's too (true state -> the
+numpy signal chain :class:`~ballbeam.models.chain.BatchChain` -> calibration -> controller ->
+command conditioning -> converter and amplifier -> delay line -> the motor), with the families'
+per-simulation numbers: converter and encoder resolutions (the chain constants as arrays), the
+computation delay, and both Coulomb levels (:class:`~ballbeam.twin.batch_loop.BatchRig`).
 
 Controllers: a linear design (a preset or a design JSON of the state-feedback or observer
 structures) runs as one vectorised :class:`~ballbeam.control.batch.BatchController`; any
@@ -27,15 +26,14 @@ import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-import mujoco
 import numpy as np
 
 from ballbeam.control.metrics import run_metrics
 from ballbeam.models.chain import BatchChain, Chain, ChainConstants
-from ballbeam.models.friction import FrictionLaw
+from ballbeam.twin.batch_loop import BatchRig, LoopOptions, RigDraws, run_loop
 from ballbeam.twin.montecarlo import Perturbation
 
-from .families import PARAMETERS, asymmetric_friction, draw_sim
+from .families import PARAMETERS, draw_sim
 
 __all__ = ["ChunkTask", "run_chunk", "linear_design", "METRICS"]
 
@@ -62,6 +60,8 @@ class ChunkTask:
     perturbation: Perturbation = Perturbation()
     nthread: int = 1
     record_every: int = 10
+    #: the physics step (s), a divisor of the control period; None: models.build.DEFAULT_PHYSICS_DT_S
+    physics_dt_s: float | None = None
     #: fault injection for the retry test: the first chunk to find no file here makes it and kills
     #: its own process (only ever set by tests through BALLBEAM_ROBUSTNESS_KILL_MARKER)
     kill_marker: str | None = None
@@ -146,17 +146,10 @@ def run_chunk(task: ChunkTask, progress=None, controls_out: list | None = None) 
     _kill_once(task.kill_marker)
     from ballbeam.control.batch import BatchController
     from ballbeam.control.deadzone import DeadZoneCompensator
-    from ballbeam.models import model as mm
 
     spec = task.spec
     t0 = time.perf_counter()
     dt = 1.0 / spec.sampling.control_rate_Hz
-    model = mm.load_model(spec)
-    h = model.opt.timestep
-    nsub = int(round(dt / h))
-    if abs(nsub * h - dt) > 1e-12:
-        raise ValueError(f"control period {dt} s is not a whole number of physics steps of {h} s")
-    ix = mm.indices(model)
     nsim = task.nsim
     seeds, draws, rngs = [], [], []
     for i in range(task.start, task.stop):
@@ -165,39 +158,12 @@ def run_chunk(task: ChunkTask, progress=None, controls_out: list | None = None) 
         draws.append(p)
         rngs.append(rng)
     col = {k: _column(draws, k) for k in PARAMETERS}
-
-    import mujoco.batch as mbatch
-
-    batch = mbatch.Batch(model, nsim=nsim, nthread=max(1, task.nthread))
-    mass, inertia = batch.expand("body_mass"), batch.expand("body_inertia")
-    f_ball = col["ball_mass_factor"]
-    mass[:, ix.ball_body] = model.body_mass[ix.ball_body] * f_ball
-    inertia[:, ix.ball_body] = model.body_inertia[ix.ball_body] * f_ball[:, None]
-    inertia[:, ix.beam_body] = model.body_inertia[ix.beam_body] * col["beam_inertia_factor"][:, None]
-    batch.expand("dof_armature")[:, ix.hinge_dof] = model.dof_armature[ix.hinge_dof] * col["motor_inertia_factor"]
-    batch.expand("dof_damping")[:, ix.hinge_dof] = model.dof_damping[ix.hinge_dof] * col["damping_factor"]
-    loss, bias = asymmetric_friction(col["coulomb_pos_N_m"], col["coulomb_neg_N_m"])
-    # the compiled model already carries the spec's law (models/build.py): the symmetric level as the
-    # hinge's frictionloss (scaled, so the compiled value stays the reference) and the constant part as
-    # the dcmotor's cogging; only the drawn change of the constant part goes on as an applied torque
-    law0 = FrictionLaw.from_spec(spec)
-    if law0.symmetric_N_m > 0:
-        batch.expand("dof_frictionloss")[:, ix.hinge_dof] = \
-            model.dof_frictionloss[ix.hinge_dof] * (loss / law0.symmetric_N_m)
-    else:
-        batch.expand("dof_frictionloss")[:, ix.hinge_dof] = loss
-    bias = bias - law0.bias_N_m
-    batch.set_const()
-
-    d0 = mujoco.MjData(model)
-    mm.place_ball(model, d0, 0.0, 0.0)
-    qpos, qvel, act, ctrl = batch.bind("qpos"), batch.bind("qvel"), batch.bind("act"), batch.bind("ctrl")
-    qpos[:] = d0.qpos
-    qvel[:] = d0.qvel
-    if act.size:
-        act[:] = d0.act
-    if np.any(bias != 0):
-        batch.bind("qfrc_applied")[:, ix.hinge_dof] = bias
+    opts = LoopOptions(duration_s=task.duration_s, reference_m=task.reference_m, physics_dt_s=task.physics_dt_s,
+                       record_every=task.record_every, nthread=task.nthread, progress_calls=20)
+    rig = BatchRig(spec, RigDraws(ball_mass=col["ball_mass_factor"], beam_inertia=col["beam_inertia_factor"],
+                                  motor_inertia=col["motor_inertia_factor"], damping=col["damping_factor"],
+                                  coulomb_pos_N_m=col["coulomb_pos_N_m"], coulomb_neg_N_m=col["coulomb_neg_N_m"]),
+                   dt, opts)
 
     base = ChainConstants.from_spec(spec, dt, Chain(noise=True))
     e = spec.electronics
@@ -214,53 +180,16 @@ def run_chunk(task: ChunkTask, progress=None, controls_out: list | None = None) 
                               deadzone=DeadZoneCompensator(polarity=spec.motor_friction.polarity))
     else:
         ctl = _ScalarBank(task.controller, spec, nsim, dt)
+    run = run_loop(rig, bc, ctl, dt, opts, delay_periods=np.rint(col["delay_s"] / dt).astype(np.int64),
+                   progress=progress, controls_out=controls_out)
 
-    delay = np.rint(col["delay_s"] / dt).astype(np.int64)
-    depth = int(delay.max()) + 1
-    hist = np.zeros((depth, nsim))
-    cols = np.arange(nsim)
-
-    n = int(round(task.duration_s / dt))
-    rec = task.record_every
-    nrec = (n + rec - 1) // rec
-    rec_x, rec_th, rec_u = (np.empty((nrec, nsim)) for _ in range(3))
-    ref = np.full(nsim, task.reference_m)
-    origin = mm.hinge_origin_m(model, ix)
-    bq, hq, act_i = ix.ball_qpos, ix.hinge_qpos, ix.actuator
-    stop_g = ix.stop_geoms[0]
-    stop_x = float(model.geom_pos[stop_g, 0] - model.geom_size[stop_g, 0] - model.geom_size[ix.ball_geom, 0]) - 1e-3
-    off = np.zeros(nsim, dtype=bool)
-    amp = chain.amplifier_gain
-    every = max(1, n // 20)
-    for k in range(n):
-        if progress is not None and k % every == 0:
-            progress(k, n)
-        th = qpos[:, hq]
-        x = mm.ball_x_m(th, qpos[:, bq], qpos[:, bq + 2], origin, np)
-        off |= np.abs(x) >= stop_x
-        counts, v_ai = bc.sense(x, th)
-        x_meas, th_meas = chain.calibrate(counts, v_ai)
-        u = ctl.step(x_meas, th_meas, ref)
-        _, u_motor = bc.actuate(bc.condition(u / amp))
-        hist[k % depth] = u_motor
-        u_out = hist[(k - delay) % depth, cols]
-        ctrl[:, act_i] = u_out + bc.input_noise()
-        if controls_out is not None:
-            controls_out.append(ctrl[:, act_i].copy())
-        if k % rec == 0:
-            r = k // rec
-            rec_x[r], rec_th[r], rec_u[r] = x, th, u_out
-        batch.step(nstep=nsub)
-    if progress is not None:
-        progress(n, n)
-
-    t = np.arange(nrec) * dt * rec
-    refs = np.full(nrec, task.reference_m)
+    t = run.t
+    refs = np.full(t.size, task.reference_m)
     wall = (time.perf_counter() - t0) / nsim
     rows = []
     for j in range(nsim):
-        m = run_metrics(t, refs, rec_x[:, j], rec_th[:, j], rec_u[:, j], voltage_limit_V=spec.motor_voltage_limit_V,
-                        travel_m=spec.limits.ball_travel_m, left_beam=bool(off[j]))
+        m = run_metrics(t, refs, run.x[:, j], run.theta[:, j], run.u[:, j], voltage_limit_V=spec.motor_voltage_limit_V,
+                        travel_m=spec.limits.ball_travel_m, left_beam=bool(run.left_beam[j]))
         row = {"controller": task.controller, "family": task.family, "sim": task.start + j, "seed": seeds[j]}
         row.update(draws[j])
         row.update({k: m[k] for k in METRICS})

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ballbeam.twin.batch_loop import asymmetric_friction
 from ballbeam.twin.montecarlo import Perturbation
 
 __all__ = ["FAMILIES", "FAMILY_DOCS", "PARAMETERS", "nominal", "draw_sim", "sim_seed", "asymmetric_friction"]
@@ -121,18 +122,3 @@ def draw_sim(spec, family: str, seed: int, sim: int, dt_s: float,
         p["coulomb_pos_N_m"] = float(mf.coulomb_positive_N_m) * float(rng.uniform(0.5, 1.5))
         p["coulomb_neg_N_m"] = float(mf.coulomb_negative_N_m) * float(rng.uniform(0.5, 1.5))
     return s, p, rng
-
-
-def asymmetric_friction(c_pos, c_neg):
-    """(joint ``frictionloss``, constant joint torque) for Coulomb levels ``c+`` (resisting positive
-    motion) and ``c-`` (negative motion), N m at the hinge.
-
-    The friction torque ``-c+`` for positive and ``+c-`` for negative velocity is
-    ``-(c+ + c-)/2 sign(v) - (c+ - c-)/2``: MuJoCo's symmetric ``frictionloss`` of the mean plus
-    a constant torque of minus half the difference (at rest too), the split of
-    :class:`ballbeam.models.friction.FrictionLaw` (``symmetric_N_m``, ``bias_N_m``), which the
-    compiled model carries as the hinge's ``frictionloss`` and the dcmotor's cogging.
-    """
-    c_pos = np.asarray(c_pos, dtype=float)
-    c_neg = np.asarray(c_neg, dtype=float)
-    return 0.5 * (c_pos + c_neg), -0.5 * (c_pos - c_neg)

@@ -26,9 +26,9 @@ def success(row: dict) -> bool:
     return ts is not None and math.isfinite(float(ts)) and not bool(row.get("left_beam"))
 
 
-def leaderboard(rows: list[dict], controllers, families) -> dict:
+def leaderboard(rows: list[dict], controllers, families, physics_dt_s: float | None = None) -> dict:
     """``{"criterion", "families", "entries": [{controller, rank, overall, scores{family}, nsim,
-    median_settling_time_5_s}]}``, best first."""
+    median_settling_time_5_s}]}``, best first; with ``physics_dt_s``, the study's physics step too."""
     entries = []
     for c in controllers:
         scores, n, ts = {}, 0, []
@@ -44,8 +44,11 @@ def leaderboard(rows: list[dict], controllers, families) -> dict:
     entries.sort(key=lambda e: (-(e["overall"] or 0.0), e["median_settling_time_5_s"] or math.inf))
     for i, e in enumerate(entries):
         e["rank"] = i + 1
-    return {"criterion": "settles to 5 % (held 1 s) and never reaches an end stop; score = fraction of runs",
-            "families": list(families), "entries": entries}
+    board = {"criterion": "settles to 5 % (held 1 s) and never reaches an end stop; score = fraction of runs",
+             "families": list(families), "entries": entries}
+    if physics_dt_s is not None:
+        board["physics_dt_s"] = float(physics_dt_s)
+    return board
 
 
 def leaderboard_markdown(board: dict) -> str:
@@ -62,4 +65,6 @@ def leaderboard_markdown(board: dict) -> str:
         lines.append(f"| {e['rank']} | {e['controller']} | {pct(e['overall'])} | "
                      + " | ".join(pct(e["scores"][f]) for f in fams)
                      + f" | {'-' if ts is None else f'{ts:.2f}'} |")
-    return "\n".join(lines) + "\n\nScore: the fraction of runs whose ball " + board["criterion"].split(";")[0] + ".\n"
+    step = f" Physics step {1e3 * board['physics_dt_s']:g} ms." if "physics_dt_s" in board else ""
+    return ("\n".join(lines) + "\n\nScore: the fraction of runs whose ball " + board["criterion"].split(";")[0] + "."
+            + step + "\n")

@@ -39,6 +39,8 @@ class StudyOptions:
     workers: int = 1
     address: str | None = None
     chunk_size: int | None = None
+    #: the physics step (s), a divisor of the control period; None: models.build.DEFAULT_PHYSICS_DT_S
+    physics_dt_s: float | None = None
     perturbation: Perturbation = field(default_factory=Perturbation)
 
     def chunk(self) -> int:
@@ -57,13 +59,15 @@ class StudyResult:
     chunk_size: int
     ntasks: int
     timing: dict
+    physics_dt_s: float = 0.0
 
 
 def plan(spec, opts: StudyOptions) -> list[ChunkTask]:
     """The chunks of a study, controller by controller, family by family."""
     size = opts.chunk()
     return [ChunkTask(spec=spec, controller=c, family=f, seed=opts.seed, start=a, stop=min(a + size, opts.nsim),
-                      duration_s=opts.duration_s, reference_m=opts.reference_m, perturbation=opts.perturbation)
+                      duration_s=opts.duration_s, reference_m=opts.reference_m, perturbation=opts.perturbation,
+                      physics_dt_s=opts.physics_dt_s)
             for c in opts.controllers for f in opts.families for a in range(0, opts.nsim, size)]
 
 
@@ -83,8 +87,9 @@ def run_study(spec, opts: StudyOptions, progress=None) -> StudyResult:
     corder = {c: i for i, c in enumerate(opts.controllers)}
     forder = {f: i for i, f in enumerate(opts.families)}
     rows.sort(key=lambda r: (corder[r["controller"]], forder[r["family"]], r["sim"]))
+    from ballbeam.twin.batch_loop import physics_step_s
     return StudyResult(rows=rows, wall_time_s=time.perf_counter() - t0, engine=opts.engine, chunk_size=opts.chunk(),
-                       ntasks=len(tasks), timing=timing)
+                       ntasks=len(tasks), timing=timing, physics_dt_s=physics_step_s(opts.physics_dt_s))
 
 
 def _fmt(v) -> str:
@@ -128,4 +133,5 @@ def as_monte_carlo(res: StudyResult, duration_s: float):
         return np.array([np.nan if r[k] is None else float(r[k]) for r in res.rows])
 
     return MonteCarloResult(parameters={k: arr(k) for k in PARAMETERS}, metrics={k: arr(k) for k in METRICS},
-                            wall_time_s=res.wall_time_s, nsim=len(res.rows), duration_s=duration_s)
+                            wall_time_s=res.wall_time_s, nsim=len(res.rows), duration_s=duration_s,
+                            physics_dt_s=res.physics_dt_s)
