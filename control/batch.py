@@ -64,6 +64,8 @@ class BatchController:
 
     def reset(self) -> None:
         n = self.nsim
+        self._y, self._inp = np.empty((n, 2)), np.empty((n, 3))     # the observers' inputs, filled in place
+        self._r, self._r_of = None, None
         self.xi = np.zeros(n)
         self.started = False
         self.prev = None
@@ -75,7 +77,7 @@ class BatchController:
         lim = self.voltage_limit_V
         if self.ki is not None:
             u = u - self.ki * self.xi
-        u_sat = np.clip(u, -lim, lim)
+        u_sat = np.minimum(np.maximum(u, -lim), lim)          # np.clip's values, without its overhead
         sat = np.sign(u - u_sat)
         if self.ki is not None:
             err = x - r
@@ -84,15 +86,19 @@ class BatchController:
             self.xi = np.where(keep, self.xi, self.xi + self.dt_s * err)
         out = u_sat
         if self.deadzone is not None:
-            out = np.clip(self.deadzone.many(u_sat), -lim, lim)
+            out = np.minimum(np.maximum(self.deadzone.many(u_sat), -lim), lim)
         return out, u_sat
 
     def step(self, x_m: np.ndarray, theta_rad: np.ndarray, reference_m) -> np.ndarray:
         """Motor voltages (V) for the measurements of every simulation; raises on non-finite input."""
         x = np.asarray(x_m, dtype=float)
         th = np.asarray(theta_rad, dtype=float)
-        r = np.broadcast_to(np.asarray(reference_m, dtype=float), x.shape)
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(th)) and np.all(np.isfinite(r))):
+        if reference_m is not self._r_of:      # the same reference object tick after tick: broadcast once
+            self._r, self._r_of = np.broadcast_to(np.asarray(reference_m, dtype=float), x.shape), reference_m
+        r = self._r
+        # a sum is finite only if every term is (a NaN or an inf makes it NaN or inf)
+        if not (math.isfinite(np.add.reduce(x)) and math.isfinite(np.add.reduce(th))
+                and math.isfinite(np.add.reduce(r))):
             from .runtime import MeasurementError
             raise MeasurementError("non-finite input to the batch controller")
         s = self.structure
@@ -107,11 +113,15 @@ class BatchController:
             u = -(k[0] * x + k[1] * self.v[:, 0] + k[2] * th + k[3] * self.v[:, 1])
             out, _ = self._finish(u, x, r)
             return out
-        y = np.stack([x, th], axis=1)
+        y, inp = self._y, self._inp
+        y[:, 0] = x
+        y[:, 1] = th
+        inp[:, 0] = x
+        inp[:, 1] = th
         if s == "full_observer":
             u = -(self.xhat @ self.K)
             out, u_lin = self._finish(u, x, r)
-            inp = np.concatenate([y, u_lin[:, None]], axis=1)
+            inp[:, 2] = u_lin
             self.xhat = self.xhat @ self.Fd.T + inp @ self.Gd.T
             return out
         if not self.started:
@@ -120,6 +130,6 @@ class BatchController:
         vb = self.z + y @ self.L.T
         u = -(y @ self.ka + vb @ self.kb)
         out, u_lin = self._finish(u, x, r)
-        inp = np.concatenate([y, u_lin[:, None]], axis=1)
+        inp[:, 2] = u_lin
         self.z = self.z @ self.Fd.T + inp @ self.Gd.T
         return out

@@ -117,9 +117,13 @@ class _ScalarBank:
 
         opts = ControllerOptions(voltage_limit_V=spec.motor_voltage_limit_V, deadzone_comp="on")
         self.ctrls = [build_controller(name, spec, dt_s, opts)[0] for _ in range(nsim)]
+        self._steps = [c.step for c in self.ctrls]
+        self._out = np.empty(nsim)
 
     def step(self, x, th, ref) -> np.ndarray:
-        return np.array([c.step(float(a), float(b), float(r)) for c, a, b, r in zip(self.ctrls, x, th, ref)])
+        # tolist() gives the Python floats that float() of each element gives, in one call
+        self._out[:] = [f(a, b, r) for f, a, b, r in zip(self._steps, x.tolist(), th.tolist(), ref.tolist())]
+        return self._out
 
 
 def _kill_once(marker: str | None) -> None:
