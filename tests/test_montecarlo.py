@@ -80,3 +80,12 @@ def test_the_command_reports_its_physics_step(capsys):
     assert main(args + ["--physics-dt", "0.0007"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "divisor of the control period" in err
+
+
+def test_the_help_prints(capsys):
+    # argparse expands % in help texts: a bare one made `ballbeam montecarlo --help` a traceback
+    from ballbeam.tools.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["montecarlo", "--help"])
+    assert exc.value.code == 0 and "--physics-dt" in capsys.readouterr().out

@@ -35,7 +35,7 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
     p.add_argument("--address", default=None, help="with --engine ray: join this Ray cluster (default: a local one)")
     p.add_argument("--json", action="store_true",
                    help="print the summary as one JSON object: the perturbation, the fractions settled and off the "
-                        "beam, and per metric the median, 5 and 95 % points, maximum and bad extreme (worst)")
+                        "beam, and per metric the median, 5 and 95 %% points, maximum and bad extreme (worst)")
     p.add_argument("--no-progress", action="store_true",
                    help="no progress bar (it is drawn on stderr only when stderr is a terminal)")
     add_spec_arg(p)

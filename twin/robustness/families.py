@@ -19,7 +19,9 @@ noise
     white and Gaussian as in the spec.
 delay
     A computation delay of 0-5 ms between sampling and output, uniform over whole control
-    periods (the physics step is the control period, so finer delays do not exist here).
+    periods: the output changes a whole number of periods after its sample, as from a board
+    that writes once a period. The draw does not depend on the physics step (a finer step
+    could resolve a fraction of a period; the study keeps whole periods).
 quantisation
     Coarser converters and encoder: DAC 8-12 bits, ADC 10-14 bits (uniform), encoder
     400000 / 2^k counts per revolution with k uniform in 0..6 (down to 6250); calibrated for
@@ -27,7 +29,7 @@ quantisation
 friction
     The motor's Coulomb friction +-50 %, asymmetric: the levels for positive and negative
     motion ``c+`` and ``c-`` drawn separately, uniform in [0.5, 1.5] x nominal, applied through
-    :func:`asymmetric_friction`.
+    :func:`~ballbeam.twin.batch_loop.asymmetric_friction` (the one mapping, Monte Carlo's too).
 all
     Everything at once (the friction family's asymmetric levels replace the parameters'
     symmetric one).
