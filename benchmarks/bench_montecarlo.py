@@ -37,17 +37,19 @@ def main(argv=None) -> int:
     h = physics_step_s(args.physics_dt)
     threads = args.threads or cores()
     steps = args.nsim * round(args.duration / h)
-    floor_s = steps / floor_rate(mm.load_model(spec, timestep_s=h), threads)
-    t0 = time.perf_counter()
+    rate, rate_cpu = floor_rate(mm.load_model(spec, timestep_s=h), threads)
+    floor_s, floor_cpu = steps / rate, steps / rate_cpu
+    t0, c0 = time.perf_counter(), time.process_time()
     res = monte_carlo(spec, preset(spec, args.controller), nsim=args.nsim, duration_s=args.duration,
                       nthread=threads, physics_dt_s=h)
-    total = time.perf_counter() - t0
+    total, cpu = time.perf_counter() - t0, time.process_time() - c0
     s = res.summary()
     print(f"{args.nsim} twins x {args.duration:g} s, {args.controller}, {h * 1e3:g} ms physics, {threads} threads: "
           f"batch loop {res.wall_time_s:.1f} s, total {total:.1f} s "
           f"({args.nsim * args.duration / res.wall_time_s:.0f} simulated s per s)")
     print(f"  floor (mujoco.rollout open loop, at rest, same step and threads): {floor_s:.1f} s; the loop runs at "
-          f"{100 * floor_s / res.wall_time_s:.0f} % of the floor's rate")
+          f"{100 * floor_s / res.wall_time_s:.0f} % of the floor's rate; in CPU time (all threads, the steadier measure "
+          f"on a loaded machine) floor {floor_cpu:.1f} s against the run's {cpu:.1f} s: {100 * floor_cpu / cpu:.0f} %")
     print(f"  settle to 5 %: {100 * s['fraction_settled']:.1f} %, reach an end stop: {100 * s['fraction_left_beam']:.1f} %")
     for k in ("settling_time_5_s", "overshoot_percent", "steady_state_error_m", "tilt_range_deg", "rms_voltage_V"):
         if k in s:

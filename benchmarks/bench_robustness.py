@@ -26,9 +26,11 @@ import math
 import time
 
 
-def floor_rate(model, nthread: int, nsim: int = 500, nstep: int = 400, controls=None) -> float:
+def floor_rate(model, nthread: int, nsim: int = 500, nstep: int = 400, controls=None) -> tuple[float, float]:
     """Open-loop physics steps per second of ``mujoco.rollout`` on ``nthread`` threads: the ball at
-    rest on a level beam under zero volts, or ``controls`` ((nsim, nstep) motor volts) replayed."""
+    rest on a level beam under zero volts, or ``controls`` ((nsim, nstep) motor volts) replayed.
+    Per second of wall time and per second of this process' CPU time (all its threads): on a
+    loaded machine the second is the steadier measure of the work."""
     import mujoco
     import numpy as np
     from mujoco import rollout
@@ -51,10 +53,10 @@ def floor_rate(model, nthread: int, nsim: int = 500, nstep: int = 400, controls=
     datas = [mujoco.MjData(model) for _ in range(nthread)]
     with rollout.Rollout(nthread=nthread) as r:
         r.rollout(model, datas, init, ctrl)            # warm-up
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         r.rollout(model, datas, init, ctrl)
-        wall = time.perf_counter() - t0
-    return nsim * nstep / wall
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return nsim * nstep / wall, nsim * nstep / cpu
 
 
 def main(argv=None) -> int:
@@ -79,8 +81,8 @@ def main(argv=None) -> int:
     model = mm.load_model(spec, timestep_s=h)
     nsub = round(1.0 / spec.sampling.control_rate_Hz / h)
     steps = args.nsim * round(args.duration / h)
-    rate = floor_rate(model, args.workers)
-    floor_s = steps / rate
+    rate, rate_cpu = floor_rate(model, args.workers)
+    floor_s, floor_cpu = steps / rate, steps / rate_cpu
     print(f"floor: mujoco.rollout open loop, {args.workers} threads, h = {h * 1e3:g} ms: {rate / 1e3:.0f}k steps/s "
           f"-> {floor_s:.1f} s for {args.nsim} x {args.duration:g} s (ball at rest, 0 V)")
     # a second floor with the physics as busy as the closed loop's: 20 twins' motor voltages of a
@@ -91,17 +93,22 @@ def main(argv=None) -> int:
     rec: list = []
     run_chunk(ChunkTask(spec=spec, controller=args.controller, family="parameters", seed=0, start=0, stop=20,
                         duration_s=args.duration, physics_dt_s=h), controls_out=rec)
-    rate_busy = floor_rate(model, args.workers, controls=np.repeat(np.stack(rec, axis=1), nsub, axis=1))
-    floor_busy_s = steps / rate_busy
+    rate_busy, rate_busy_cpu = floor_rate(model, args.workers, controls=np.repeat(np.stack(rec, axis=1), nsub, axis=1))
+    floor_busy_s, floor_busy_cpu = steps / rate_busy, steps / rate_busy_cpu
     print(f"floor, replaying closed-loop voltages: {rate_busy / 1e3:.0f}k steps/s -> {floor_busy_s:.1f} s")
+    print(f"floors in CPU seconds (all threads): at rest {floor_cpu:.1f} s, replayed {floor_busy_cpu:.1f} s")
 
     base = dict(controllers=(args.controller,), families=("parameters",), nsim=args.nsim, duration_s=args.duration,
                 physics_dt_s=h)
+    c0 = time.process_time()
     loc = run_study(spec, StudyOptions(engine="local", workers=args.workers, **base))
+    lcpu = time.process_time() - c0
     lt = loc.timing["run_s"]
     print(f"local: {lt:.1f} s ({steps / lt / 1e3:.0f}k steps/s, {100 * floor_s / lt:.0f} % of the floor's rate, "
           f"{100 * floor_busy_s / lt:.0f} % of the replay floor's; target >= 80 %), one chunk of {loc.chunk_size}, "
           f"{args.workers} threads")
+    print(f"       {lcpu:.1f} CPU s: {100 * floor_cpu / lcpu:.0f} % of the at-rest floor's CPU rate, "
+          f"{100 * floor_busy_cpu / lcpu:.0f} % of the replay floor's")
     if args.no_ray:
         return 0
     try:
