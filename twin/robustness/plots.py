@@ -29,7 +29,9 @@ def box_plots(rows: list[dict], controllers, families, out_dir, *, prefix: str =
                               and r[metric] is not None], dtype=float)
                 data.append(v[np.isfinite(v)])
             ax.boxplot([d if d.size else [np.nan] for d in data], showfliers=True)
-            ax.set_xticks(range(1, len(controllers) + 1), list(controllers), rotation=45, fontsize=7)
+            # a design file by its stem (examples/ars_design.json: ars_design), so the labels fit
+            ax.set_xticks(range(1, len(controllers) + 1), [Path(c).stem if c.endswith(".json") else c
+                                                            for c in controllers], rotation=60, fontsize=7)
             ax.set_title(fam, fontsize=9)
             ax.grid(True, axis="y", alpha=0.3)
         axes[0][0].set_ylabel(label)
