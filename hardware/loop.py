@@ -179,6 +179,7 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
     c_t = [0.0] * n
     c_x, c_th, c_cmd, c_b, c_u, c_ai, c_late, c_comp, c_cyc, c_idle = ([0.0] * n for _ in range(10))
     c_cnt = [0] * n
+    c_al = [0.0] * n if beam_angle is not None else None
     c_fl = [0] * n
     est_rows: list[list[float]] = []
     starts = [0.0] * n
@@ -312,6 +313,8 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
                 c_ai[k] = ai
                 c_x[k] = x
                 c_th[k] = th
+                if c_al is not None:
+                    c_al[k] = beam_angle(th)
                 c_late[k] = late * 1e6
                 c_comp[k] = comp * 1e6
                 c_fl[k] = flags
@@ -320,8 +323,8 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
                 samples = k + 1
                 if write_row is not None:
                     row = [t_k, ref[k], exc_l[k], u_cmd, sent, u_m, counts, ai, x, th, late * 1e6, comp * 1e6, *ev, flags]
-                    if beam_angle is not None:
-                        row.insert(ALPHA_AT, beam_angle(th))
+                    if c_al is not None:
+                        row.insert(ALPHA_AT, c_al[k])
                     write_row(row)
                 if on_sample is not None:
                     try:
@@ -391,8 +394,8 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
             "raw_counts": np.asarray(c_cnt[:m]), "raw_ai_V": np.asarray(c_ai[:m]), "x": np.asarray(c_x[:m]),
             "theta": np.asarray(c_th[:m]), "late_us": np.asarray(c_late[:m]), "computation_us": np.asarray(c_comp[:m]),
             "flags": np.asarray(c_fl[:m], dtype=int)}
-    if beam_angle is not None:
-        data["alpha"] = np.array([beam_angle(v) for v in c_th[:m]])
+    if c_al is not None:
+        data["alpha"] = np.asarray(c_al[:m])
     if est_names and est_rows:
         arr = np.asarray(est_rows[:m], dtype=float)
         for i, nm in enumerate(est_names):

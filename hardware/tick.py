@@ -39,7 +39,7 @@ from . import calibration as calib
 from .limits import HardLimits, check_hard_limits
 from .pacing import BoardPacer, SoftPacer
 from .safety import FLAG_OVERRUN, FLAG_STOPPED, SafetyLayer
-from .loop_types import ALPHA_AT
+from .loop_types import ALPHA_AT, alpha_of, log_columns
 
 __all__ = ["TickOptions", "Sample", "Ticker"]
 
@@ -178,7 +178,6 @@ class Ticker:
     def _open_log(self) -> None:
         from ballbeam.models.runlog import RunLogWriter
 
-        from .loop_types import alpha_of, log_columns
         from .shutdown import run_meta
         o = self.options
         pacing = "hardware_clock" if (o.realtime and o.hardware_clock and self.board.hardware_clock) else \
