@@ -16,7 +16,7 @@ import numpy as np
 from .build_lever import build_lever_mjcf
 from .spec import RigSpec
 
-__all__ = ["load_lever_model", "LeverIndices", "lever_indices", "solve_linkage", "place", "state5",
+__all__ = ["load_lever_model", "LeverIndices", "lever_indices", "solve_linkage", "place", "state5", "true_state",
            "contact_sink_m"]
 
 
@@ -157,20 +157,33 @@ def _contact_depth(model, ix) -> float:
     return rb * float(n[2])
 
 
+def true_state(qpos, ix: LeverIndices, xp=np):
+    """(ball position from the beam's centre m, servo angle rad, beam angle alpha rad) from ``qpos`` of
+    shape (..., nq): ``models.model.ball_x_m`` about the beam's pivot, less the half length.
+
+    ``xp`` is ``math`` for one rig's floats or ``numpy`` for a batch's arrays (``qpos`` (nsim, nq))."""
+    from .model import ball_x_m
+
+    q = qpos
+    alpha = q[..., ix.beam_qpos]
+    bq = ix.ball_qpos
+    x = ball_x_m(alpha, q[..., bq], q[..., bq + 2], (ix.pivot[0], 0.0, ix.pivot[1]), xp) - ix.half_length_m
+    return x, q[..., ix.servo_qpos], alpha
+
+
 def state5(model, data, ix: LeverIndices) -> np.ndarray:
-    """``[x, x_dot, theta, theta_dot, alpha]`` from qpos/qvel (needs mj_kinematics' xpos/xmat... no: from qpos)."""
-    alpha = data.qpos[ix.beam_qpos]
+    """``[x, x_dot, theta, theta_dot, alpha]`` from qpos and qvel."""
+    x, theta, alpha = true_state(data.qpos, ix, math)
     alpha_dot = data.qvel[ix.beam_dof]
     p = data.qpos[ix.ball_qpos:ix.ball_qpos + 3]
     v = data.qvel[ix.ball_dof:ix.ball_dof + 3]
     rx, rz = p[0] - ix.pivot[0], p[2] - ix.pivot[1]
     c, s = math.cos(alpha), math.sin(alpha)
-    s_beam = rx * c - rz * s                 # the inverse of _rot
     # velocity relative to the rotating beam, along its x axis
     vrx = v[0] - alpha_dot * rz
     vrz = v[2] + alpha_dot * rx
     x_dot = vrx * c - vrz * s
-    return np.array([s_beam - ix.half_length_m, x_dot, data.qpos[ix.servo_qpos], data.qvel[ix.servo_dof], alpha])
+    return np.array([x, x_dot, theta, data.qvel[ix.servo_dof], alpha])
 
 
 def contact_sink_m(model, ix: LeverIndices | None = None) -> float:
