@@ -5,6 +5,11 @@ the same structures, discretisations, integral action, anti-windup and dead-zone
 compensation, with measurements and outputs as arrays of shape ``(nsim,)``. It serves the
 Monte-Carlo runs of :mod:`ballbeam.twin.montecarlo` over ``mujoco.batch``; a test checks it
 against the scalar controllers sample by sample.
+
+:class:`ScalarBank` is the fallback for every other controller (``pid``, ``mpc``, the lever-arm
+LQR with its reference feedforward, ...): one scalar runtime controller per simulation, each built
+by :func:`~ballbeam.control.construct.build_controller` as ``ballbeam simulate`` builds it, behind
+the same ``step`` on arrays.
 """
 
 from __future__ import annotations
@@ -17,7 +22,7 @@ from . import design as dz
 from .deadzone import DeadZoneCompensator
 from .presets import Design
 
-__all__ = ["BatchController"]
+__all__ = ["BatchController", "ScalarBank"]
 
 
 class BatchController:
@@ -133,3 +138,32 @@ class BatchController:
         inp[:, 2] = u_lin
         self.z = self.z @ self.Fd.T + inp @ self.Gd.T
         return out
+
+
+class ScalarBank:
+    """One scalar runtime controller per simulation behind :class:`BatchController`'s ``step``.
+
+    Each is ``build_controller(name, spec, dt_s, options)`` (``options`` a
+    :class:`~ballbeam.control.construct.ControllerOptions`: for the lever-arm LQR its ``reference``
+    sets the feedforward, as in ``ballbeam simulate``): the first built, the others deep copies of
+    it before its first step (a design is computed once, not once per simulation), or each built
+    where a controller cannot be copied (the MPC's solver)."""
+
+    def __init__(self, name: str, spec, nsim: int, dt_s: float, options):
+        import copy
+
+        from .construct import build_controller
+
+        first = build_controller(name, spec, dt_s, options)[0]
+        try:
+            rest = [copy.deepcopy(first) for _ in range(int(nsim) - 1)]
+        except TypeError:          # e.g. a handle to a compiled solver
+            rest = [build_controller(name, spec, dt_s, options)[0] for _ in range(int(nsim) - 1)]
+        self.ctrls = [first, *rest]
+        self._steps = [c.step for c in self.ctrls]
+        self._out = np.empty(int(nsim))
+
+    def step(self, x, th, ref) -> np.ndarray:
+        # tolist() gives the Python floats that float() of each element gives, in one call
+        self._out[:] = [f(a, b, r) for f, a, b, r in zip(self._steps, x.tolist(), th.tolist(), ref.tolist())]
+        return self._out

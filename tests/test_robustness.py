@@ -36,7 +36,7 @@ def test_a_family_draws_its_own_columns_within_their_ranges(spec, family):
     cp0, cn0 = float(spec.motor_friction.coulomb_positive_N_m), float(spec.motor_friction.coulomb_negative_N_m)
     changed = set()
     for i in range(60):
-        s, p, _ = draw_sim(spec, family, 0, i, DT)
+        s, p, _ = draw_sim(spec, family, 0, i)
         assert s == sim_seed(0, family, i)
         changed |= {k for k in PARAMETERS if p[k] != nom[k]}
         assert set(p) == set(PARAMETERS)

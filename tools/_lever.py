@@ -92,7 +92,8 @@ def run_design(args, spec) -> int:
 
 
 #: the commands that know the lever-arm layout so far
-LEVER_COMMANDS = ("simulate", "validate-linearisation", "render", "rig", "design", "regenerate-models", "identify")
+LEVER_COMMANDS = ("simulate", "validate-linearisation", "render", "rig", "design", "regenerate-models", "identify",
+                  "robustness", "montecarlo")
 
 
 def require_supported(args) -> None:

@@ -13,13 +13,16 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
                     "friction, all), writes runs.csv (one row per simulation), leaderboard.md and box plots "
                     "into --out. Each simulation draws from its own seed, so the rows do not depend on the engine.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--controllers", default="4.4.2,4.6,pid",
-                   help="comma list: presets, pid, mpc, feedback-linearisation, sliding-mode, design JSON files")
+    p.add_argument("--controllers", default=None,
+                   help="comma list: presets, pid, mpc, feedback-linearisation, sliding-mode, design JSON files; "
+                        "a lever-arm spec (bb01): lqr, lqr-ee222, its design JSON files "
+                        "(default 4.4.2,4.6,pid; on a lever-arm spec lqr,lqr-ee222)")
     p.add_argument("--families", default=None,
                    help="comma list of parameters, noise, delay, quantisation, friction, all (default: every one)")
     p.add_argument("--nsim", type=int, default=100, help="simulations per controller and family")
     p.add_argument("--duration", type=float, default=20.0, help="run length (s)")
-    p.add_argument("--reference", type=float, default=0.2, help="reference step (m)")
+    p.add_argument("--reference", type=float, default=None,
+                   help="reference step (m) (default 0.2; on a lever-arm spec 0.1, about half its 0.19 m travel)")
     p.add_argument("--seed", type=int, default=0, help="study seed: each simulation draws from SeedSequence(seed, (family, sim))")
     p.add_argument("--engine", choices=["local", "ray"], default="local",
                    help="local: mujoco.batch threads here; ray: Ray tasks, one batched chunk each")
@@ -31,7 +34,8 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
     from ballbeam.models.build import DEFAULT_PHYSICS_DT_S
     p.add_argument("--physics-dt", type=float, default=None, metavar="S",
                    help="physics step of the twins (s), a divisor of the control period "
-                        f"(default: the plants' step, models.build.DEFAULT_PHYSICS_DT_S = {1e3 * DEFAULT_PHYSICS_DT_S:g} ms)")
+                        f"(default: the plants' step, models.build.DEFAULT_PHYSICS_DT_S = {1e3 * DEFAULT_PHYSICS_DT_S:g} ms; "
+                        "a lever-arm spec: its MJCF's 1 ms); with the delay family it must divide 1 ms")
     p.add_argument("--out", required=True, help="folder for runs.csv, leaderboard.md and the plots")
     p.add_argument("--overwrite", action="store_true", help="write into a non-empty --out (default: refuse)")
     p.add_argument("--no-plots", action="store_true", help="skip the box plots")
@@ -51,10 +55,14 @@ def run(args) -> int:
     check_args(args)
     from ballbeam.control.construct import ControllerOptions, build_controller
     from ballbeam.models.spec import load_spec
-    from ballbeam.twin.robustness.families import FAMILIES
+    from ballbeam.twin.robustness.families import DELAY_STEP_S, FAMILIES, family_note
+    from ballbeam.twin.robustness.study import default_controllers, default_reference_m
     from ballbeam.twin.scenario import Reference, Scenario
 
-    controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
+    spec = load_spec(args.spec)
+    text = ",".join(default_controllers(spec)) if args.controllers is None else args.controllers
+    controllers = tuple(c.strip() for c in text.split(",") if c.strip())
+    reference = default_reference_m(spec) if args.reference is None else args.reference
     families = FAMILIES if args.families is None else tuple(f.strip() for f in args.families.split(",") if f.strip())
     if not controllers:
         raise UserError("--controllers: give at least one controller")
@@ -69,10 +77,16 @@ def run(args) -> int:
     out = Path(args.out)
     if out.exists() and out.is_dir() and any(out.iterdir()) and not args.overwrite:
         raise UserError(f"--out {out}: is not empty; give a new folder or --overwrite")
-    spec = load_spec(args.spec)
     dt = check_spec_rate(spec, None, args.duration, copies=min(args.nsim, 100000), bytes_per_sample=2.4)
-    Scenario(duration_s=args.duration, reference=Reference(amplitude=args.reference)).validate(spec, dt)
+    Scenario(duration_s=args.duration, reference=Reference(amplitude=reference)).validate(spec, dt)
     h = physics_dt(args.physics_dt, dt)
+    if {"delay", "all"} & set(families):
+        from ballbeam.twin.batch_loop import physics_step_s, split_delay
+        try:
+            split_delay(DELAY_STEP_S, dt, physics_step_s(h, spec))
+        except ValueError:
+            raise UserError(f"--physics-dt {h:g}: the delay family draws whole milliseconds; give a physics step "
+                            "that divides 1 ms") from None
     opts = ControllerOptions(voltage_limit_V=spec.motor_voltage_limit_V, deadzone_comp="on")
     for c in controllers:       # each name builds here, before any work (DesignError: one line)
         build_controller(c, spec, dt, opts)
@@ -93,7 +107,7 @@ def run(args) -> int:
 
     workers = args.workers or _cores()
     so = StudyOptions(controllers=controllers, families=families, nsim=args.nsim, duration_s=args.duration,
-                      seed=args.seed, reference_m=args.reference, engine=args.engine, workers=workers,
+                      seed=args.seed, reference_m=reference, engine=args.engine, workers=workers,
                       address=args.address, chunk_size=args.chunk_size, physics_dt_s=h)
     try:
         with progress_bar(f"{len(controllers) * len(families) * args.nsim} twins", unit="sim",
@@ -103,7 +117,8 @@ def run(args) -> int:
         raise UserError(str(exc)) from None
     out.mkdir(parents=True, exist_ok=True)
     write_runs_csv(out / "runs.csv", res.rows)
-    board = leaderboard(res.rows, controllers, families, physics_dt_s=res.physics_dt_s)
+    notes = [n for n in (family_note(spec, f) for f in families) if n]
+    board = leaderboard(res.rows, controllers, families, physics_dt_s=res.physics_dt_s, notes=notes)
     (out / "leaderboard.md").write_text(leaderboard_markdown(board), encoding="utf-8")
     plots = [] if args.no_plots else [str(p) for p in box_plots(res.rows, controllers, families, out)]
     if args.json:

@@ -10,17 +10,22 @@ with ``nsub`` physics steps a control period. Monte Carlo (:mod:`ballbeam.twin.m
 the robustness chunks (:mod:`ballbeam.twin.robustness.chunk`) both run it;
 ``gym._twin.BatchTwin`` shares its delay line and its true state.
 
-:class:`BatchRig` is the perturbed physics: per-simulation factors of the ball mass, the beam
+:func:`make_rig` gives the perturbed physics of the spec's layout: :class:`BatchRig` for the
+thesis' direct-drive beam, :class:`~ballbeam.twin.lever_batch.LeverBatchRig` for the lever-arm
+layout (Quanser's BB01; its measured angle is the servo's). Both take per-simulation factors of the ball mass, the beam
 and motor inertia and the damping, and per-simulation Coulomb levels ``c+`` and ``c-``
 (:class:`RigDraws`). The Coulomb levels go in one way (:func:`asymmetric_friction`, the split of
 :class:`~ballbeam.models.friction.FrictionLaw`): the hinge's symmetric ``frictionloss`` scaled
 from the compiled one, and the change of the constant part ``-(c+ - c-)/2`` from the compiled
 model's (its dcmotor cogging) as an applied hinge torque; a simulation at the spec's levels is
-the compiled model exactly.
+the compiled model exactly (:func:`apply_draws`, one mapping for both layouts; on the lever arm the
+"hinge" is the servo's shaft). A computation delay is whole periods of :class:`DelayLine` plus
+physics steps of the rig's hold of its last input within a period (:func:`split_delay`).
 
-The physics step is ``LoopOptions.physics_dt_s`` (default
-:data:`~ballbeam.models.build.DEFAULT_PHYSICS_DT_S`, the closed-loop plants' step), through
-:func:`~ballbeam.models.model.load_model` which also sets the friction's ``solref`` for it.
+The physics step is ``LoopOptions.physics_dt_s`` (default :func:`physics_step_s`: on the thesis'
+rig :data:`~ballbeam.models.build.DEFAULT_PHYSICS_DT_S`, the closed-loop plants' step, through
+:func:`~ballbeam.models.model.load_model` which also sets the friction's ``solref`` for it; on a
+lever-arm rig its MJCF's step, as ``LeverPlant``).
 """
 
 from __future__ import annotations
@@ -31,8 +36,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-__all__ = ["LoopOptions", "RigDraws", "BatchRig", "DelayLine", "LoopRecord", "run_loop", "asymmetric_friction", "true_state",
-           "physics_step_s", "substeps", "cores"]
+__all__ = ["LoopOptions", "RigDraws", "BatchRig", "make_rig", "apply_draws", "split_delay", "DelayLine", "LoopRecord",
+           "run_loop", "asymmetric_friction", "true_state", "physics_step_s", "substeps", "cores"]
 
 
 @dataclass(frozen=True)
@@ -49,10 +54,14 @@ class LoopOptions:
     progress_calls: int = 100       #: about how many times ``progress(done, total)`` is called
 
 
-def physics_step_s(physics_dt_s: float | None) -> float:
-    """The physics step of a run: the given one, or the plants' default."""
-    from ballbeam.models.build import DEFAULT_PHYSICS_DT_S
-    return float(DEFAULT_PHYSICS_DT_S if physics_dt_s is None else physics_dt_s)
+def physics_step_s(physics_dt_s: float | None, spec=None) -> float:
+    """The physics step of a run: the given one, or the default of ``spec``'s layout (the thesis'
+    plants' ``models.build.DEFAULT_PHYSICS_DT_S``; a lever-arm spec's MJCF step,
+    ``models.build.TIMESTEP_S``, which ``LeverPlant`` and so ``simulate --spec bb01`` take too)."""
+    from ballbeam.models.build import DEFAULT_PHYSICS_DT_S, TIMESTEP_S
+    if physics_dt_s is not None:
+        return float(physics_dt_s)
+    return float(TIMESTEP_S if getattr(spec, "layout", "direct") == "lever_arm" else DEFAULT_PHYSICS_DT_S)
 
 
 def substeps(control_dt_s: float, physics_dt_s: float) -> int:
@@ -94,11 +103,91 @@ class RigDraws:
         return int(np.size(self.ball_mass))
 
 
-class BatchRig:
-    """``nsim`` twins of ``spec`` on one ``mujoco.batch.Batch``, each with its :class:`RigDraws`,
-    started at rest with the ball at the beam's centre."""
+def apply_draws(batch, model, ix, draws: RigDraws, law0) -> tuple[np.ndarray, np.ndarray]:
+    """Write each simulation's :class:`RigDraws` into ``batch`` (ball mass and inertia, beam inertia,
+    the motor's armature and damping and Coulomb levels on ``ix.hinge_dof``); return each one's ball
+    mass (kg) and constant hinge torque (N m: the drawn change of the friction's constant part,
+    :func:`asymmetric_friction`).
 
-    def __init__(self, spec, draws: RigDraws, control_dt_s: float, opts: LoopOptions):
+    ``ix`` is :class:`~ballbeam.models.model.Indices` or, for a lever-arm model,
+    :class:`~ballbeam.models.lever_model.LeverIndices` (whose ``hinge_dof`` is the servo's); ``law0``
+    the :class:`~ballbeam.models.friction.FrictionLaw` the model was compiled with. Call
+    ``batch.set_const()`` after."""
+    mass, inertia = batch.expand("body_mass"), batch.expand("body_inertia")
+    f_ball = np.asarray(draws.ball_mass, dtype=float)
+    mass[:, ix.ball_body] = model.body_mass[ix.ball_body] * f_ball
+    inertia[:, ix.ball_body] = model.body_inertia[ix.ball_body] * f_ball[:, None]
+    inertia[:, ix.beam_body] = model.body_inertia[ix.beam_body] * np.asarray(draws.beam_inertia)[:, None]
+    batch.expand("dof_armature")[:, ix.hinge_dof] = model.dof_armature[ix.hinge_dof] * draws.motor_inertia
+    batch.expand("dof_damping")[:, ix.hinge_dof] = model.dof_damping[ix.hinge_dof] * draws.damping
+    loss, bias = asymmetric_friction(draws.coulomb_pos_N_m, draws.coulomb_neg_N_m)
+    # the compiled model carries the spec's law (models/build.py): the symmetric level as the hinge's
+    # frictionloss (scaled, so that the compiled value stays the reference) and the constant part as
+    # the dcmotor's cogging; only the drawn change of the constant part goes on as an applied torque
+    if law0.symmetric_N_m > 0:
+        batch.expand("dof_frictionloss")[:, ix.hinge_dof] = \
+            model.dof_frictionloss[ix.hinge_dof] * (loss / law0.symmetric_N_m)
+    else:
+        batch.expand("dof_frictionloss")[:, ix.hinge_dof] = loss
+    return mass[:, ix.ball_body].copy(), bias - law0.bias_N_m
+
+
+def split_delay(delay_s, control_dt_s: float, physics_dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """(whole control periods, further physics steps) of each computation delay ``delay_s``: a delay of
+    ``D = q n + r`` physics steps (``n`` a period) is ``q`` periods of :class:`DelayLine` and ``r`` steps
+    of the rig's hold of its last input (``delay_substeps``); ValueError unless ``D`` is whole."""
+    d = np.asarray(delay_s, dtype=float) / physics_dt_s
+    steps = np.rint(d).astype(np.int64)
+    if np.any(np.abs(d - steps) > 1e-6) or np.any(steps < 0):
+        raise ValueError(f"a computation delay must be a whole number of physics steps of {physics_dt_s} s")
+    n = substeps(control_dt_s, physics_dt_s)
+    return steps // n, steps % n
+
+
+class _Rig:
+    """What the batched rigs share: the batch, the control-period step and the computation delay's
+    hold within a period (``delay_substeps``: the first ``r`` physics steps of a period keep the
+    previous input, as the scalar plants' ``delay_steps``)."""
+
+    def _start(self, batch, model, ix, d0, bias, delay_substeps) -> None:
+        self.qpos, qvel, act = batch.bind("qpos"), batch.bind("qvel"), batch.bind("act")
+        self.qpos[:] = d0.qpos
+        qvel[:] = d0.qvel
+        if act.size:
+            act[:] = d0.act
+        if np.any(bias != 0):
+            batch.bind("qfrc_applied")[:, ix.hinge_dof] = bias
+        self.ctrl = batch.bind("ctrl")
+        sub = np.zeros(self.nsim, dtype=np.int64) if delay_substeps is None else np.asarray(delay_substeps, np.int64)
+        if sub.shape != (self.nsim,) or np.any(sub < 0) or np.any(sub >= self.nsub):
+            raise ValueError(f"delay_substeps: one value in 0..{self.nsub - 1} per simulation")
+        self._sub = sub if sub.any() else None
+        self._bounds = [int(b) for b in np.unique(sub) if b > 0]
+        self._u_old = np.zeros(self.nsim)
+
+    def step(self, motor_V: np.ndarray) -> None:
+        """Hold ``motor_V`` (the plant's input, noise included) for one control period."""
+        col = self.ix.actuator
+        if self._sub is None:
+            self.ctrl[:, col] = motor_V
+            self.batch.step(nstep=self.nsub)
+            return
+        done = 0
+        for b in self._bounds:           # steps done..b: a simulation still in its delay holds its last input
+            self.ctrl[:, col] = np.where(self._sub > done, self._u_old, motor_V)
+            self.batch.step(nstep=b - done)
+            done = b
+        self.ctrl[:, col] = motor_V
+        self.batch.step(nstep=self.nsub - done)
+        self._u_old[:] = motor_V
+
+
+class BatchRig(_Rig):
+    """``nsim`` twins of ``spec`` (the thesis' direct-drive layout) on one ``mujoco.batch.Batch``, each
+    with its :class:`RigDraws`, started at rest with the ball at the beam's centre. :func:`make_rig`
+    picks it or the lever-arm rig by the spec's layout."""
+
+    def __init__(self, spec, draws: RigDraws, control_dt_s: float, opts: LoopOptions, *, delay_substeps=None):
         import mujoco.batch as mbatch
 
         from ballbeam.models import model as mm
@@ -110,37 +199,12 @@ class BatchRig:
         self.ix = ix = mm.indices(model)
         self.nsim = n = draws.nsim
         self.batch = batch = mbatch.Batch(model, nsim=n, nthread=max(1, int(opts.nthread)))
-        mass, inertia = batch.expand("body_mass"), batch.expand("body_inertia")
-        f_ball = np.asarray(draws.ball_mass, dtype=float)
-        mass[:, ix.ball_body] = model.body_mass[ix.ball_body] * f_ball
-        inertia[:, ix.ball_body] = model.body_inertia[ix.ball_body] * f_ball[:, None]
-        inertia[:, ix.beam_body] = model.body_inertia[ix.beam_body] * np.asarray(draws.beam_inertia)[:, None]
-        batch.expand("dof_armature")[:, ix.hinge_dof] = model.dof_armature[ix.hinge_dof] * draws.motor_inertia
-        batch.expand("dof_damping")[:, ix.hinge_dof] = model.dof_damping[ix.hinge_dof] * draws.damping
-        loss, bias = asymmetric_friction(draws.coulomb_pos_N_m, draws.coulomb_neg_N_m)
-        # the compiled model carries the spec's law (models/build.py): the symmetric level as the hinge's
-        # frictionloss (scaled, so that the compiled value stays the reference) and the constant part as
-        # the dcmotor's cogging; only the drawn change of the constant part goes on as an applied torque
-        law0 = FrictionLaw.from_spec(spec, opts.friction)
-        if law0.symmetric_N_m > 0:
-            batch.expand("dof_frictionloss")[:, ix.hinge_dof] = \
-                model.dof_frictionloss[ix.hinge_dof] * (loss / law0.symmetric_N_m)
-        else:
-            batch.expand("dof_frictionloss")[:, ix.hinge_dof] = loss
-        bias = bias - law0.bias_N_m
-        self.mass_kg = mass[:, ix.ball_body].copy()
+        self.mass_kg, bias = apply_draws(batch, model, ix, draws, FrictionLaw.from_spec(spec, opts.friction))
         batch.set_const()
 
         d0 = mujoco.MjData(model)
         mm.place_ball(model, d0, 0.0, 0.0)
-        self.qpos, qvel, act = batch.bind("qpos"), batch.bind("qvel"), batch.bind("act")
-        self.qpos[:] = d0.qpos
-        qvel[:] = d0.qvel
-        if act.size:
-            act[:] = d0.act
-        if np.any(bias != 0):
-            batch.bind("qfrc_applied")[:, ix.hinge_dof] = bias
-        self.ctrl = batch.bind("ctrl")
+        self._start(batch, model, ix, d0, bias, delay_substeps)
         self.origin = mm.hinge_origin_m(model, ix)
         stop_g = ix.stop_geoms[0]
         self.stop_x_m = float(model.geom_pos[stop_g, 0] - model.geom_size[stop_g, 0]
@@ -150,10 +214,14 @@ class BatchRig:
         """(ball position along the beam m, beam angle rad) of every simulation, now."""
         return true_state(self.qpos, self.ix, self.origin)
 
-    def step(self, motor_V: np.ndarray) -> None:
-        """Hold ``motor_V`` (the plant's input, noise included) for one control period."""
-        self.ctrl[:, self.ix.actuator] = motor_V
-        self.batch.step(nstep=self.nsub)
+
+def make_rig(spec, draws: RigDraws, control_dt_s: float, opts: LoopOptions, *, delay_substeps=None):
+    """The batched rig of ``spec``'s layout: :class:`BatchRig` (``direct``) or
+    :class:`~ballbeam.twin.lever_batch.LeverBatchRig` (``lever_arm``, Quanser's BB01)."""
+    if getattr(spec, "layout", "direct") == "lever_arm":
+        from .lever_batch import LeverBatchRig
+        return LeverBatchRig(spec, draws, control_dt_s, opts, delay_substeps=delay_substeps)
+    return BatchRig(spec, draws, control_dt_s, opts, delay_substeps=delay_substeps)
 
 
 def true_state(qpos: np.ndarray, ix, origin) -> tuple[np.ndarray, np.ndarray]:
@@ -227,13 +295,14 @@ class LoopRecord:
     wall_time_s: float
 
 
-def run_loop(rig: BatchRig, chain, controller, control_dt_s: float, opts: LoopOptions, *,
+def run_loop(rig, chain, controller, control_dt_s: float, opts: LoopOptions, *,
              delay_periods=None, progress=None, controls_out: list | None = None) -> LoopRecord:
     """Run the closed loop for ``opts.duration_s``.
 
     Parameters
     ----------
-    rig : BatchRig
+    rig : BatchRig or LeverBatchRig
+        ``truth() -> (x, measured angle)``, ``step(motor_V)``, ``nsim``, ``stop_x_m`` (:func:`make_rig`).
     chain : BatchChain
         The simulations' signal chain (its constants calibrate the readings).
     controller

@@ -18,7 +18,15 @@ from ballbeam.models.spec import RigSpec
 
 from .plants import delay_substeps
 
-__all__ = ["LeverPlant"]
+__all__ = ["LeverPlant", "end_stop_x_m"]
+
+
+def end_stop_x_m(model, ix) -> float:
+    """The ball position (m from the beam's centre) at which the ball counts as at an end stop: its
+    centre within 1 mm of touching the stop's face (this plant's and the batched lever rig's)."""
+    g = ix.stop_geoms[0]
+    return float(model.geom_pos[g, 0] - model.geom_size[g, 0]) - ix.half_length_m \
+        - float(model.geom_size[ix.ball_geom, 0]) - 1e-3
 
 
 class LeverPlant:
@@ -57,10 +65,7 @@ class LeverPlant:
         self.delay_steps = delay_substeps(delay_s, self.dt_s, self.n)
         self.ix = ix = lm.lever_indices(m)
         self.sink_m = lm.contact_sink_m(m, ix)
-        g = ix.stop_geoms[0]
-        # the ball is at an end stop when its centre is within 1 mm of touching the stop's face
-        self.stop_x_m = float(m.geom_pos[g, 0] - m.geom_size[g, 0]) - ix.half_length_m \
-            - float(m.geom_size[ix.ball_geom, 0]) - 1e-3
+        self.stop_x_m = end_stop_x_m(m, ix)
         self.reset()
 
     def reset(self, x_m: float = 0.0, theta_rad: float = 0.0) -> None:

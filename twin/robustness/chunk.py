@@ -9,13 +9,22 @@ The loop is :func:`ballbeam.twin.batch_loop.run_loop`, Monte Carlo's too (true s
 numpy signal chain :class:`~ballbeam.models.chain.BatchChain` -> calibration -> controller ->
 command conditioning -> converter and amplifier -> delay line -> the motor), with the families'
 per-simulation numbers: converter and encoder resolutions (the chain constants as arrays), the
-computation delay, and both Coulomb levels (:class:`~ballbeam.twin.batch_loop.BatchRig`).
+computation delay, and both Coulomb levels (:func:`~ballbeam.twin.batch_loop.make_rig`: the
+thesis' direct-drive beam, or the lever-arm rig of a ``layout = "lever_arm"`` spec such as
+``bb01``).
 
 Controllers: a linear design (a preset or a design JSON of the state-feedback or observer
 structures) runs as one vectorised :class:`~ballbeam.control.batch.BatchController`; any
 other name :func:`~ballbeam.control.construct.build_controller` knows (``pid``, ``mpc``,
-``feedback-linearisation``, ``sliding-mode``, their design files) runs as one scalar runtime
-controller per simulation, stepped in a loop on the same batched physics and chain.
+``feedback-linearisation``, ``sliding-mode``, their design files, and on a lever-arm spec
+``lqr``, ``lqr-ee222`` and its design files) runs as one scalar runtime controller per
+simulation (:class:`~ballbeam.control.batch.ScalarBank`, built as ``ballbeam simulate``
+builds it, with the step reference for a feedforward), stepped on the same batched physics
+and chain.
+
+The ``tilt_*`` metrics are of the angle the rig measures: the thesis' beam angle, and on a
+lever-arm rig the servo's load angle theta (the encoder's; ``simulate --spec bb01``'s metrics
+and run log's ``theta`` too), not the beam angle alpha (about r_arm / L = 1/16.75 of it).
 """
 
 from __future__ import annotations
@@ -30,12 +39,12 @@ import numpy as np
 
 from ballbeam.control.metrics import run_metrics
 from ballbeam.models.chain import BatchChain, Chain, ChainConstants
-from ballbeam.twin.batch_loop import BatchRig, LoopOptions, RigDraws, run_loop
+from ballbeam.twin.batch_loop import LoopOptions, RigDraws, make_rig, physics_step_s, run_loop, split_delay
 from ballbeam.twin.montecarlo import Perturbation
 
 from .families import PARAMETERS, draw_sim
 
-__all__ = ["ChunkTask", "run_chunk", "linear_design", "METRICS"]
+__all__ = ["ChunkTask", "run_chunk", "linear_design", "scalar_bank", "METRICS"]
 
 _LINEAR = ("state_feedback", "full_observer", "reduced_observer")
 
@@ -109,21 +118,17 @@ class _Normals:
         return out
 
 
-class _ScalarBank:
-    """One scalar runtime controller per simulation behind the BatchController's ``step``."""
+def scalar_bank(name: str, spec, nsim: int, dt_s: float, reference_m: float):
+    """The :class:`~ballbeam.control.batch.ScalarBank` of ``name``: the study's controller options (the
+    motor's voltage limit, dead-zone compensation on) and its step reference, for a controller with
+    feedforward (the lever-arm LQR), as ``simulate`` gives it."""
+    from ballbeam.control.batch import ScalarBank
+    from ballbeam.control.construct import ControllerOptions
+    from ballbeam.twin.scenario import Reference
 
-    def __init__(self, name: str, spec, nsim: int, dt_s: float):
-        from ballbeam.control.construct import ControllerOptions, build_controller
-
-        opts = ControllerOptions(voltage_limit_V=spec.motor_voltage_limit_V, deadzone_comp="on")
-        self.ctrls = [build_controller(name, spec, dt_s, opts)[0] for _ in range(nsim)]
-        self._steps = [c.step for c in self.ctrls]
-        self._out = np.empty(nsim)
-
-    def step(self, x, th, ref) -> np.ndarray:
-        # tolist() gives the Python floats that float() of each element gives, in one call
-        self._out[:] = [f(a, b, r) for f, a, b, r in zip(self._steps, x.tolist(), th.tolist(), ref.tolist())]
-        return self._out
+    opts = ControllerOptions(voltage_limit_V=spec.motor_voltage_limit_V, deadzone_comp="on",
+                             reference=Reference(amplitude=reference_m))
+    return ScalarBank(name, spec, nsim, dt_s, opts)
 
 
 def _kill_once(marker: str | None) -> None:
@@ -157,17 +162,18 @@ def run_chunk(task: ChunkTask, progress=None, controls_out: list | None = None) 
     nsim = task.nsim
     seeds, draws, rngs = [], [], []
     for i in range(task.start, task.stop):
-        s, p, rng = draw_sim(spec, task.family, task.seed, i, dt, task.perturbation)
+        s, p, rng = draw_sim(spec, task.family, task.seed, i, task.perturbation)
         seeds.append(s)
         draws.append(p)
         rngs.append(rng)
     col = {k: _column(draws, k) for k in PARAMETERS}
     opts = LoopOptions(duration_s=task.duration_s, reference_m=task.reference_m, physics_dt_s=task.physics_dt_s,
                        record_every=task.record_every, nthread=task.nthread, progress_calls=20)
-    rig = BatchRig(spec, RigDraws(ball_mass=col["ball_mass_factor"], beam_inertia=col["beam_inertia_factor"],
+    periods, held = split_delay(col["delay_s"], dt, physics_step_s(task.physics_dt_s, spec))
+    rig = make_rig(spec, RigDraws(ball_mass=col["ball_mass_factor"], beam_inertia=col["beam_inertia_factor"],
                                   motor_inertia=col["motor_inertia_factor"], damping=col["damping_factor"],
                                   coulomb_pos_N_m=col["coulomb_pos_N_m"], coulomb_neg_N_m=col["coulomb_neg_N_m"]),
-                   dt, opts)
+                   dt, opts, delay_substeps=held)
 
     base = ChainConstants.from_spec(spec, dt, Chain(noise=True))
     e = spec.electronics
@@ -183,9 +189,8 @@ def run_chunk(task: ChunkTask, progress=None, controls_out: list | None = None) 
         ctl = BatchController(lin, nsim, dt, spec.motor_voltage_limit_V,
                               deadzone=DeadZoneCompensator(polarity=spec.motor_friction.polarity))
     else:
-        ctl = _ScalarBank(task.controller, spec, nsim, dt)
-    run = run_loop(rig, bc, ctl, dt, opts, delay_periods=np.rint(col["delay_s"] / dt).astype(np.int64),
-                   progress=progress, controls_out=controls_out)
+        ctl = scalar_bank(task.controller, spec, nsim, dt, task.reference_m)
+    run = run_loop(rig, bc, ctl, dt, opts, delay_periods=periods, progress=progress, controls_out=controls_out)
 
     t = run.t
     refs = np.full(t.size, task.reference_m)

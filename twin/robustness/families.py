@@ -16,20 +16,29 @@ parameters
     relative standard deviation, truncated at three; the controller keeps the nominal numbers.
 noise
     The spec's position and input noise at 1x, 3x or 10x (one of the three, equally likely),
-    white and Gaussian as in the spec.
+    white and Gaussian as in the spec. (The BB01's spec has an assumed 0.5 mm of position noise and no
+    input noise: there only the position noise grows.)
 delay
-    A computation delay of 0-5 ms between sampling and output, uniform over whole control
+    A computation delay of 0-5 ms between sampling and output, uniform over whole
+    milliseconds (:data:`DELAY_STEP_S`). On the thesis' rig (1 kHz) that is whole control
     periods: the output changes a whole number of periods after its sample, as from a board
-    that writes once a period. The draw does not depend on the physics step (a finer step
-    could resolve a fraction of a period; the study keeps whole periods).
+    that writes once a period. On a slower loop (the BB01's 100 Hz) the delay is the part of a
+    period in which the motor still gets the previous output, as ``simulate --delay`` holds it
+    (:func:`~ballbeam.twin.batch_loop.split_delay`); the physics step must divide 1 ms. The
+    draw does not depend on the physics step.
 quantisation
-    Coarser converters and encoder: DAC 8-12 bits, ADC 10-14 bits (uniform), encoder
-    400000 / 2^k counts per revolution with k uniform in 0..6 (down to 6250); calibrated for
-    the coarser resolution.
+    Coarser converters and encoder: DAC from 8 bits and ADC from 10 bits up to the spec's own
+    (uniform; the thesis' 12 and 14, the BB01's 12 and 12), encoder the spec's counts per
+    revolution / 2^k with k uniform in 0..6 (the thesis' 400000 down to 6250, the SRV02's 4096
+    down to 64); calibrated for the coarser resolution.
 friction
     The motor's Coulomb friction +-50 %, asymmetric: the levels for positive and negative
     motion ``c+`` and ``c-`` drawn separately, uniform in [0.5, 1.5] x nominal, applied through
-    :func:`~ballbeam.twin.batch_loop.asymmetric_friction` (the one mapping, Monte Carlo's too).
+    :func:`~ballbeam.twin.batch_loop.asymmetric_friction` (the one mapping, Monte Carlo's too;
+    on a lever-arm rig at the servo's shaft). A spec with no Coulomb friction (the BB01's:
+    Quanser's files give none) has nothing to scale: there this family is the nominal rig with
+    its own noise draws, and :func:`family_note` says so; give a spec with Coulomb levels
+    (e.g. a ``--spec`` overlay of ``motor_friction.coulomb_*_N_m``) to study them.
 all
     Everything at once (the friction family's asymmetric levels replace the parameters'
     symmetric one).
@@ -42,7 +51,8 @@ import numpy as np
 from ballbeam.twin.batch_loop import asymmetric_friction
 from ballbeam.twin.montecarlo import Perturbation
 
-__all__ = ["FAMILIES", "FAMILY_DOCS", "PARAMETERS", "nominal", "draw_sim", "sim_seed", "asymmetric_friction"]
+__all__ = ["FAMILIES", "FAMILY_DOCS", "PARAMETERS", "nominal", "draw_sim", "sim_seed", "asymmetric_friction",
+           "family_note", "DELAY_STEP_S"]
 
 #: Family names; a family's code (in the seed key) is its position here: do not reorder.
 FAMILIES = ("parameters", "noise", "delay", "quantisation", "friction", "all")
@@ -50,9 +60,9 @@ FAMILIES = ("parameters", "noise", "delay", "quantisation", "friction", "all")
 FAMILY_DOCS = {
     "parameters": "ball mass, beam and motor inertia, damping, friction, sensor gain: Gaussian (Perturbation), truncated at 3 sigma",
     "noise": "the spec's position and input noise at 1x, 3x or 10x",
-    "delay": "computation delay 0-5 ms, whole control periods",
-    "quantisation": "DAC 8-12 bits, ADC 10-14 bits, encoder 400000/2^k counts/rev, k in 0..6",
-    "friction": "Coulomb friction c+ and c- drawn separately, uniform 0.5-1.5 x nominal",
+    "delay": "computation delay 0-5 ms, whole milliseconds (whole control periods at 1 kHz)",
+    "quantisation": "DAC from 8 and ADC from 10 bits up to the spec's, encoder counts/rev of the spec / 2^k, k in 0..6",
+    "friction": "Coulomb friction c+ and c- drawn separately, uniform 0.5-1.5 x nominal (none on a spec without Coulomb friction)",
     "all": "every family at once",
 }
 
@@ -64,6 +74,8 @@ PARAMETERS = ("ball_mass_factor", "beam_inertia_factor", "motor_inertia_factor",
 
 NOISE_LEVELS = (1.0, 3.0, 10.0)
 MAX_DELAY_STEPS = 5
+#: the delay family's unit (s): whole milliseconds, whatever the control period
+DELAY_STEP_S = 1e-3
 ENCODER_HALVINGS = 6
 
 
@@ -79,6 +91,16 @@ def nominal(spec) -> dict[str, float]:
 
 
 
+def family_note(spec, family: str) -> str | None:
+    """A one-line caveat where ``family`` perturbs nothing on ``spec``'s rig, else None."""
+    mf = spec.motor_friction
+    if family == "friction" and mf.coulomb_positive_N_m == 0 and mf.coulomb_negative_N_m == 0:
+        from pathlib import Path
+        return (f"friction: {Path(str(spec.source)).name} has no Coulomb friction (0 N m both ways), so this family is the nominal "
+                "rig (its own noise draws only)")
+    return None
+
+
 def sim_seed(seed: int, family: str, sim: int) -> int:
     """The 32-bit seed of simulation ``sim`` of ``family`` in a study seeded ``seed``."""
     ss = np.random.SeedSequence(int(seed), spawn_key=(FAMILIES.index(family), int(sim)))
@@ -89,7 +111,7 @@ def _gauss(rng, rel: float) -> float:
     return 1.0 if rel == 0 else 1.0 + rel * float(np.clip(rng.standard_normal(), -3.0, 3.0))
 
 
-def draw_sim(spec, family: str, seed: int, sim: int, dt_s: float,
+def draw_sim(spec, family: str, seed: int, sim: int,
              perturbation: Perturbation = Perturbation()) -> tuple[int, dict, np.random.Generator]:
     """(sim seed, drawn columns, the generator left for the run's noise) of one simulation.
 
@@ -114,7 +136,7 @@ def draw_sim(spec, family: str, seed: int, sim: int, dt_s: float,
     if family == "noise" or every:
         p["noise_factor"] = float(NOISE_LEVELS[int(rng.integers(len(NOISE_LEVELS)))])
     if family == "delay" or every:
-        p["delay_s"] = int(rng.integers(MAX_DELAY_STEPS + 1)) * float(dt_s)
+        p["delay_s"] = int(rng.integers(MAX_DELAY_STEPS + 1)) * DELAY_STEP_S
     if family == "quantisation" or every:
         p["dac_bits"] = int(rng.integers(8, p["dac_bits"] + 1))
         p["adc_bits"] = int(rng.integers(10, p["adc_bits"] + 1))

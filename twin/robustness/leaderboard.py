@@ -26,9 +26,11 @@ def success(row: dict) -> bool:
     return ts is not None and math.isfinite(float(ts)) and not bool(row.get("left_beam"))
 
 
-def leaderboard(rows: list[dict], controllers, families, physics_dt_s: float | None = None) -> dict:
+def leaderboard(rows: list[dict], controllers, families, physics_dt_s: float | None = None,
+                notes: list[str] | None = None) -> dict:
     """``{"criterion", "families", "entries": [{controller, rank, overall, scores{family}, nsim,
-    median_settling_time_5_s}]}``, best first; with ``physics_dt_s``, the study's physics step too."""
+    median_settling_time_5_s}]}``, best first; with ``physics_dt_s``, the study's physics step too;
+    with ``notes`` (one-line caveats, e.g. :func:`~.families.family_note`), a ``notes`` list."""
     entries = []
     for c in controllers:
         scores, n, ts = {}, 0, []
@@ -48,6 +50,8 @@ def leaderboard(rows: list[dict], controllers, families, physics_dt_s: float | N
              "families": list(families), "entries": entries}
     if physics_dt_s is not None:
         board["physics_dt_s"] = float(physics_dt_s)
+    if notes:
+        board["notes"] = list(notes)
     return board
 
 
@@ -66,5 +70,6 @@ def leaderboard_markdown(board: dict) -> str:
                      + " | ".join(pct(e["scores"][f]) for f in fams)
                      + f" | {'-' if ts is None else f'{ts:.2f}'} |")
     step = f" Physics step {1e3 * board['physics_dt_s']:g} ms." if "physics_dt_s" in board else ""
+    notes = "".join(f"\nNote: {n}.\n" for n in board.get("notes", ()))
     return ("\n".join(lines) + "\n\nScore: the fraction of runs whose ball " + board["criterion"].split(";")[0] + "."
-            + step + "\n")
+            + step + "\n" + notes)

@@ -12,10 +12,28 @@ from ballbeam.twin.montecarlo import Perturbation
 from .chunk import METRICS, ChunkTask
 from .families import FAMILIES, PARAMETERS
 
-__all__ = ["StudyOptions", "StudyResult", "run_study", "plan", "write_runs_csv", "as_monte_carlo", "COLUMNS", "ENGINES"]
+__all__ = ["StudyOptions", "StudyResult", "run_study", "plan", "write_runs_csv", "as_monte_carlo", "COLUMNS", "ENGINES",
+           "default_reference_m", "default_controllers", "DEFAULT_REFERENCE_M", "DEFAULT_CONTROLLERS"]
 
 ENGINES = ("local", "ray")
 COLUMNS = ("controller", "family", "sim", "seed") + PARAMETERS + METRICS + ("wall_time_s",)
+
+
+#: the step a study runs when none is given (m), per layout: the thesis' 0.2 m; on the BB01 0.1 m, about
+#: half of the EE222 safety bound of 0.19 m (its lever-arm LQR takes a 0.15 m step to the end stop)
+DEFAULT_REFERENCE_M = {"direct": 0.2, "lever_arm": 0.1}
+#: the controllers a study compares when none are named, per layout
+DEFAULT_CONTROLLERS = {"direct": ("4.4.2", "4.6", "pid"), "lever_arm": ("lqr", "lqr-ee222")}
+
+
+def default_reference_m(spec) -> float:
+    """:data:`DEFAULT_REFERENCE_M` of ``spec``'s layout."""
+    return DEFAULT_REFERENCE_M[getattr(spec, "layout", "direct")]
+
+
+def default_controllers(spec) -> tuple[str, ...]:
+    """:data:`DEFAULT_CONTROLLERS` of ``spec``'s layout."""
+    return DEFAULT_CONTROLLERS[getattr(spec, "layout", "direct")]
 
 
 @dataclass(frozen=True)
@@ -89,7 +107,7 @@ def run_study(spec, opts: StudyOptions, progress=None) -> StudyResult:
     rows.sort(key=lambda r: (corder[r["controller"]], forder[r["family"]], r["sim"]))
     from ballbeam.twin.batch_loop import physics_step_s
     return StudyResult(rows=rows, wall_time_s=time.perf_counter() - t0, engine=opts.engine, chunk_size=opts.chunk(),
-                       ntasks=len(tasks), timing=timing, physics_dt_s=physics_step_s(opts.physics_dt_s))
+                       ntasks=len(tasks), timing=timing, physics_dt_s=physics_step_s(opts.physics_dt_s, spec))
 
 
 def _fmt(v) -> str:
