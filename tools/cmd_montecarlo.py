@@ -15,19 +15,24 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
         description="Monte-Carlo robustness: NSIM twins, each with its own ball mass, beam and motor inertia, "
                     "damping, friction and position-sensor gain, under one vectorised controller; prints the "
                     "fraction that settle and the spread of the metrics.")
-    p.add_argument("--controller", default="4.6", help="a thesis preset (default 4.6)")
+    p.add_argument("--controller", default=None,
+                   help="a thesis preset (default 4.6); a lever-arm spec (bb01): lqr (its default), lqr-ee222 or "
+                        "its design JSON of 'ballbeam design --spec bb01 --save'")
     p.add_argument("--nsim", type=int, default=1000, help="number of perturbed twins")
     p.add_argument("--duration", type=float, default=20.0, help="run length (s)")
-    p.add_argument("--reference", type=float, default=0.2, help="reference step (m)")
+    p.add_argument("--reference", type=float, default=None,
+                   help="reference step (m) (default 0.2; on a lever-arm spec 0.1, about half its 0.19 m travel)")
     p.add_argument("--spread", type=float, default=1.0, help="scale all relative standard deviations by this")
     p.add_argument("--seed", type=int, default=0, help="seed of the parameter draws and the noise")
     p.add_argument("--threads", type=int, default=0, help="batch threads (0: all cores)")
     from ballbeam.models.build import DEFAULT_PHYSICS_DT_S
     p.add_argument("--physics-dt", type=float, default=None, metavar="S",
                    help="physics step of the twins (s), a divisor of the control period "
-                        f"(default: the plants' step, models.build.DEFAULT_PHYSICS_DT_S = {1e3 * DEFAULT_PHYSICS_DT_S:g} ms)")
-    p.add_argument("--deadzone-comp", choices=["on", "off"], default="on",
-                   help="compensate the motor's dead zone with the Table 6.2 lookup (Sec. 6.3)")
+                        f"(default: the plants' step, models.build.DEFAULT_PHYSICS_DT_S = {1e3 * DEFAULT_PHYSICS_DT_S:g} ms; "
+                        "a lever-arm spec: its MJCF's 1 ms)")
+    p.add_argument("--deadzone-comp", choices=["on", "off"], default=None,
+                   help="compensate the motor's dead zone with the Table 6.2 lookup (Sec. 6.3) (default on; "
+                        "a lever-arm spec's LQR has none, and refuses the option)")
     p.add_argument("--engine", choices=["local", "ray"], default="local",
                    help="local: one mujoco.batch here; ray: Ray tasks of batched chunks with per-simulation seeds "
                         "(the runs of `ballbeam robustness --families parameters`, not the local engine's draws)")
@@ -52,13 +57,29 @@ def run(args) -> int:
     from ballbeam.twin.montecarlo import Perturbation, monte_carlo
     from ballbeam.twin.scenario import Reference, Scenario, ScenarioError
 
-    if args.controller not in PRESETS:
+    spec = load_spec(args.spec)
+    lever = spec.layout == "lever_arm"
+    if args.controller is None:
+        from ballbeam.control.construct import default_controller
+        args.controller = default_controller(spec)
+    if lever:
+        from ballbeam.control.construct import ControllerOptions, build_controller
+
+        from .cli import UserError
+        if args.deadzone_comp is not None:
+            raise UserError(f"--deadzone-comp: a lever-arm spec ({args.spec}) has no dead-zone compensation to set")
+        build_controller(args.controller, spec, 1.0 / spec.sampling.control_rate_Hz,
+                         ControllerOptions(voltage_limit_V=spec.motor_voltage_limit_V))   # DesignError: one line
+    elif args.controller not in PRESETS:
         raise DesignError(f"unknown preset {args.controller!r}; presets: {', '.join(PRESETS)}")
+    deadzone = args.deadzone_comp != "off"
+    if args.reference is None:
+        from ballbeam.twin.robustness.study import default_reference_m
+        args.reference = default_reference_m(spec)
     if not 1 <= args.nsim <= 100000:
         raise ScenarioError(f"--nsim must lie in 1..100000, got {args.nsim}")
     if not args.spread >= 0:
         raise ScenarioError("--spread must not be negative")
-    spec = load_spec(args.spec)
     check_spec_rate(spec, None, args.duration, copies=args.nsim, bytes_per_sample=24)   # x, theta, u per twin
     dt = 1.0 / spec.sampling.control_rate_Hz
     Scenario(duration_s=args.duration, reference=Reference(amplitude=args.reference)).validate(spec, dt)
@@ -73,9 +94,9 @@ def run(args) -> int:
         res = _run_ray(args, spec, pert, h)
     else:
         with progress_bar(f"{args.nsim} twins", unit="step", enabled=not args.no_progress) as bar:
-            res = monte_carlo(spec, preset(spec, args.controller), nsim=args.nsim, duration_s=args.duration,
+            res = monte_carlo(spec, args.controller if lever else preset(spec, args.controller), nsim=args.nsim, duration_s=args.duration,
                               reference_m=args.reference, perturbation=pert, seed=args.seed, nthread=args.threads,
-                              deadzone_comp=args.deadzone_comp == "on", physics_dt_s=h, progress=bar)
+                              deadzone_comp=deadzone, physics_dt_s=h, progress=bar)
     out = {"controller": args.controller, "perturbation": asdict(pert), **res.summary()}
     for k, v in out.items():
         if isinstance(v, dict) and "median" in v and k in res.metrics:
@@ -103,7 +124,7 @@ def _check_ray(args) -> None:
 
     from .cli import UserError
 
-    if args.deadzone_comp != "on":
+    if args.deadzone_comp == "off":
         raise UserError("--engine ray runs with dead-zone compensation on; drop --deadzone-comp off")
     try:
         check_ray(args.address)

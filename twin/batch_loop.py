@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-__all__ = ["LoopOptions", "RigDraws", "BatchRig", "make_rig", "apply_draws", "split_delay", "DelayLine", "LoopRecord",
+__all__ = ["LoopOptions", "RigDraws", "BatchRig", "make_rig", "scalar_bank", "apply_draws", "split_delay", "DelayLine", "LoopRecord",
            "run_loop", "asymmetric_friction", "true_state", "physics_step_s", "substeps", "cores"]
 
 
@@ -213,6 +213,19 @@ class BatchRig(_Rig):
     def truth(self) -> tuple[np.ndarray, np.ndarray]:
         """(ball position along the beam m, beam angle rad) of every simulation, now."""
         return true_state(self.qpos, self.ix, self.origin)
+
+
+def scalar_bank(name: str, spec, nsim: int, dt_s: float, reference_m: float):
+    """The :class:`~ballbeam.control.batch.ScalarBank` of ``name``: the study's controller options (the
+    motor's voltage limit, dead-zone compensation on) and its step reference, for a controller with
+    feedforward (the lever-arm LQR), as ``simulate`` gives it."""
+    from ballbeam.control.batch import ScalarBank
+    from ballbeam.control.construct import ControllerOptions
+    from ballbeam.twin.scenario import Reference
+
+    opts = ControllerOptions(voltage_limit_V=spec.motor_voltage_limit_V, deadzone_comp="on",
+                             reference=Reference(amplitude=reference_m))
+    return ScalarBank(name, spec, nsim, dt_s, opts)
 
 
 def make_rig(spec, draws: RigDraws, control_dt_s: float, opts: LoopOptions, *, delay_substeps=None):

@@ -8,8 +8,11 @@ simulation). Each simulation draws its own ball mass, beam inertia, motor inerti
 of :class:`Perturbation`, truncated at three of them); the controller and the sensor
 calibration keep the nominal values, as on a rig whose numbers are not known exactly.
 
-The loop is :func:`ballbeam.twin.batch_loop.run_loop` (the one batched closed loop), at the
-plants' default physics step unless ``physics_dt_s`` says otherwise. Metrics are computed per
+The loop is :func:`ballbeam.twin.batch_loop.run_loop` (the one batched closed loop) on the rig of
+the spec's layout (:func:`~ballbeam.twin.batch_loop.make_rig`: the thesis' beam, or the lever-arm
+BB01 whose motor terms are the servo's), at the layout's default physics step unless
+``physics_dt_s`` says otherwise. A controller that is no linear design (the lever-arm LQR) runs
+as one scalar runtime controller per simulation (:func:`~ballbeam.twin.batch_loop.scalar_bank`). Metrics are computed per
 simulation on the true ball position sampled every ``record_every`` control periods.
 """
 
@@ -24,7 +27,7 @@ from ballbeam.control.deadzone import DeadZoneCompensator
 from ballbeam.control.presets import Design
 from ballbeam.models.chain import BatchChain, Chain, ChainConstants
 from ballbeam.models.spec import RigSpec
-from ballbeam.twin.batch_loop import BatchRig, LoopOptions, RigDraws, cores, run_loop
+from ballbeam.twin.batch_loop import LoopOptions, RigDraws, cores, make_rig, run_loop, scalar_bank
 
 from ballbeam.control.metrics import run_metrics
 
@@ -83,7 +86,7 @@ def _draw(rng: np.random.Generator, n: int, rel: float) -> np.ndarray:
     return 1.0 + rel * np.clip(rng.standard_normal(n), -3.0, 3.0)
 
 
-def monte_carlo(spec: RigSpec, design: Design, *, nsim: int = 1000, duration_s: float = 20.0,
+def monte_carlo(spec: RigSpec, design: Design | str, *, nsim: int = 1000, duration_s: float = 20.0,
                 reference_m: float = 0.2, perturbation: Perturbation = Perturbation(), seed: int = 0,
                 nthread: int = 0, deadzone_comp: bool = True, noise: bool = True, friction: bool = True,
                 record_every: int = 10, dt_s: float | None = None, physics_dt_s: float | None = None,
@@ -94,8 +97,10 @@ def monte_carlo(spec: RigSpec, design: Design, *, nsim: int = 1000, duration_s: 
     ----------
     spec : RigSpec
         The nominal rig.
-    design : Design
-        The controller design (one vectorised controller for all simulations).
+    design : Design or str
+        The controller design (one vectorised controller for all simulations), or the name of a
+        controller ``build_controller`` knows (one scalar controller per simulation; the lever-arm
+        LQR ``lqr``, ``lqr-ee222`` or its design file; ``deadzone_comp`` does not apply).
     nthread : int
         Threads of the batch (0: as many as cores).
     physics_dt_s : float, optional
@@ -123,12 +128,15 @@ def monte_carlo(spec: RigSpec, design: Design, *, nsim: int = 1000, duration_s: 
                      coulomb_pos_N_m=law.coulomb_positive_N_m * f_fric, coulomb_neg_N_m=law.coulomb_negative_N_m * f_fric)
     opts = LoopOptions(duration_s=duration_s, reference_m=reference_m, physics_dt_s=physics_dt_s,
                        record_every=record_every, nthread=nthread or cores(), friction=friction)
-    rig = BatchRig(spec, draws, dt, opts)
+    rig = make_rig(spec, draws, dt, opts)
     model, ix = rig.model, rig.ix
     chain = ChainConstants.from_spec(spec, dt, Chain(noise=noise))
     bc = BatchChain(chain, nsim, rng, sensor_gain_factor=f_gain)
-    ctrl_obj = BatchController(design, nsim, dt, spec.motor_voltage_limit_V,
-                               deadzone=DeadZoneCompensator(polarity=spec.motor_friction.polarity) if deadzone_comp else None)
+    if isinstance(design, str):
+        ctrl_obj = scalar_bank(design, spec, nsim, dt, reference_m)
+    else:
+        ctrl_obj = BatchController(design, nsim, dt, spec.motor_voltage_limit_V,
+                                   deadzone=DeadZoneCompensator(polarity=spec.motor_friction.polarity) if deadzone_comp else None)
     run = run_loop(rig, bc, ctrl_obj, dt, opts, progress=progress)
 
     t = run.t

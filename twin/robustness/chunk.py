@@ -39,12 +39,12 @@ import numpy as np
 
 from ballbeam.control.metrics import run_metrics
 from ballbeam.models.chain import BatchChain, Chain, ChainConstants
-from ballbeam.twin.batch_loop import LoopOptions, RigDraws, make_rig, physics_step_s, run_loop, split_delay
+from ballbeam.twin.batch_loop import LoopOptions, RigDraws, make_rig, physics_step_s, run_loop, scalar_bank, split_delay
 from ballbeam.twin.montecarlo import Perturbation
 
 from .families import PARAMETERS, draw_sim
 
-__all__ = ["ChunkTask", "run_chunk", "linear_design", "scalar_bank", "METRICS"]
+__all__ = ["ChunkTask", "run_chunk", "linear_design", "METRICS"]
 
 _LINEAR = ("state_feedback", "full_observer", "reduced_observer")
 
@@ -116,19 +116,6 @@ class _Normals:
         out = self.buf[self.j] * self.scale
         self.j += 1
         return out
-
-
-def scalar_bank(name: str, spec, nsim: int, dt_s: float, reference_m: float):
-    """The :class:`~ballbeam.control.batch.ScalarBank` of ``name``: the study's controller options (the
-    motor's voltage limit, dead-zone compensation on) and its step reference, for a controller with
-    feedforward (the lever-arm LQR), as ``simulate`` gives it."""
-    from ballbeam.control.batch import ScalarBank
-    from ballbeam.control.construct import ControllerOptions
-    from ballbeam.twin.scenario import Reference
-
-    opts = ControllerOptions(voltage_limit_V=spec.motor_voltage_limit_V, deadzone_comp="on",
-                             reference=Reference(amplitude=reference_m))
-    return ScalarBank(name, spec, nsim, dt_s, opts)
 
 
 def _kill_once(marker: str | None) -> None:
