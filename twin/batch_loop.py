@@ -149,7 +149,23 @@ class _Rig:
     hold within a period (``delay_substeps``: the first ``r`` physics steps of a period keep the
     previous input, as the scalar plants' ``delay_steps``)."""
 
-    def _start(self, batch, model, ix, d0, bias, delay_substeps) -> None:
+    def _setup(self, spec, model, ix, draws: RigDraws, control_dt_s: float, opts: LoopOptions, place,
+               delay_substeps) -> None:
+        """The batch of ``model`` (at its own timestep) with the draws written in, every simulation
+        started at the state ``place(data)`` sets on a fresh ``MjData``."""
+        import mujoco.batch as mbatch
+
+        from ballbeam.models.friction import FrictionLaw
+
+        self.model, self.ix = model, ix
+        self.physics_dt_s = float(model.opt.timestep)
+        self.nsub = substeps(control_dt_s, self.physics_dt_s)
+        self.nsim = n = draws.nsim
+        self.batch = batch = mbatch.Batch(model, nsim=n, nthread=max(1, int(opts.nthread)))
+        self.mass_kg, bias = apply_draws(batch, model, ix, draws, FrictionLaw.from_spec(spec, opts.friction))
+        batch.set_const()
+        d0 = mujoco.MjData(model)
+        place(d0)
         self.qpos, qvel, act = batch.bind("qpos"), batch.bind("qvel"), batch.bind("act")
         self.qpos[:] = d0.qpos
         qvel[:] = d0.qvel
@@ -158,12 +174,12 @@ class _Rig:
         if np.any(bias != 0):
             batch.bind("qfrc_applied")[:, ix.hinge_dof] = bias
         self.ctrl = batch.bind("ctrl")
-        sub = np.zeros(self.nsim, dtype=np.int64) if delay_substeps is None else np.asarray(delay_substeps, np.int64)
-        if sub.shape != (self.nsim,) or np.any(sub < 0) or np.any(sub >= self.nsub):
+        sub = np.zeros(n, dtype=np.int64) if delay_substeps is None else np.asarray(delay_substeps, np.int64)
+        if sub.shape != (n,) or np.any(sub < 0) or np.any(sub >= self.nsub):
             raise ValueError(f"delay_substeps: one value in 0..{self.nsub - 1} per simulation")
         self._sub = sub if sub.any() else None
         self._bounds = [int(b) for b in np.unique(sub) if b > 0]
-        self._u_old = np.zeros(self.nsim)
+        self._u_old = np.zeros(n)
 
     def step(self, motor_V: np.ndarray) -> None:
         """Hold ``motor_V`` (the plant's input, noise included) for one control period."""
@@ -188,23 +204,12 @@ class BatchRig(_Rig):
     picks it or the lever-arm rig by the spec's layout."""
 
     def __init__(self, spec, draws: RigDraws, control_dt_s: float, opts: LoopOptions, *, delay_substeps=None):
-        import mujoco.batch as mbatch
-
         from ballbeam.models import model as mm
-        from ballbeam.models.friction import FrictionLaw
 
-        self.physics_dt_s = physics_step_s(opts.physics_dt_s)
-        self.nsub = substeps(control_dt_s, self.physics_dt_s)
-        self.model = model = mm.load_model(spec, friction=opts.friction, timestep_s=self.physics_dt_s)
-        self.ix = ix = mm.indices(model)
-        self.nsim = n = draws.nsim
-        self.batch = batch = mbatch.Batch(model, nsim=n, nthread=max(1, int(opts.nthread)))
-        self.mass_kg, bias = apply_draws(batch, model, ix, draws, FrictionLaw.from_spec(spec, opts.friction))
-        batch.set_const()
-
-        d0 = mujoco.MjData(model)
-        mm.place_ball(model, d0, 0.0, 0.0)
-        self._start(batch, model, ix, d0, bias, delay_substeps)
+        model = mm.load_model(spec, friction=opts.friction, timestep_s=physics_step_s(opts.physics_dt_s))
+        ix = mm.indices(model)
+        self._setup(spec, model, ix, draws, control_dt_s, opts, lambda d: mm.place_ball(model, d, 0.0, 0.0),
+                    delay_substeps)
         self.origin = mm.hinge_origin_m(model, ix)
         stop_g = ix.stop_geoms[0]
         self.stop_x_m = float(model.geom_pos[stop_g, 0] - model.geom_size[stop_g, 0]

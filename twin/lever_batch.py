@@ -21,12 +21,11 @@ picks it by the spec's layout.
 
 from __future__ import annotations
 
-import mujoco
 import numpy as np
 
 from ballbeam.models import lever_model as lm
 
-from .batch_loop import LoopOptions, RigDraws, _Rig, apply_draws, substeps
+from .batch_loop import LoopOptions, RigDraws, _Rig
 from .lever_plant import end_stop_x_m
 
 __all__ = ["LeverBatchRig"]
@@ -36,24 +35,13 @@ class LeverBatchRig(_Rig):
     """``nsim`` lever-arm twins of ``spec``, each with its :class:`~ballbeam.twin.batch_loop.RigDraws`."""
 
     def __init__(self, spec, draws: RigDraws, control_dt_s: float, opts: LoopOptions, *, delay_substeps=None):
-        import mujoco.batch as mbatch
-
-        from ballbeam.models.friction import FrictionLaw
-
         if spec.layout != "lever_arm":
             raise ValueError(f"{spec.source}: LeverBatchRig needs a lever-arm spec (layout = {spec.layout!r})")
-        self.model = model = lm.load_lever_model(spec, friction=opts.friction, timestep_s=opts.physics_dt_s)
-        self.physics_dt_s = float(model.opt.timestep)
-        self.nsub = substeps(control_dt_s, self.physics_dt_s)
-        self.ix = ix = lm.lever_indices(model)
-        self.nsim = n = draws.nsim
-        self.batch = batch = mbatch.Batch(model, nsim=n, nthread=max(1, int(opts.nthread)))
-        self.mass_kg, bias = apply_draws(batch, model, ix, draws, FrictionLaw.from_spec(spec, opts.friction))
-        batch.set_const()
-
-        d0 = mujoco.MjData(model)
-        lm.place(model, d0, ix, 0.0, 0.0, voltage=0.0, sink_m=lm.contact_sink_m(model, ix))
-        self._start(batch, model, ix, d0, bias, delay_substeps)
+        model = lm.load_lever_model(spec, friction=opts.friction, timestep_s=opts.physics_dt_s)
+        ix = lm.lever_indices(model)
+        sink = lm.contact_sink_m(model, ix)
+        self._setup(spec, model, ix, draws, control_dt_s, opts,
+                    lambda d: lm.place(model, d, ix, 0.0, 0.0, voltage=0.0, sink_m=sink), delay_substeps)
         self.stop_x_m = end_stop_x_m(model, ix)
 
     def truth(self) -> tuple[np.ndarray, np.ndarray]:
