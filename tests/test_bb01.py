@@ -216,7 +216,7 @@ def test_cli_log_carries_theta_and_alpha(tmp_path):
         assert col in data
 
 
-@pytest.mark.parametrize("cmd", [["montecarlo"]])
+@pytest.mark.parametrize("cmd", [["motor-curve"]])
 def test_commands_without_the_layout_say_so_in_one_line(cmd, capsys):
     from ballbeam.tools.cli import main
     assert main([*cmd, "--spec", "bb01"]) == 2

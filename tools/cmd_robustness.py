@@ -11,7 +11,8 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
         name, help="robustness study: controllers x perturbation families, scored on one test (local or Ray)",
         description="Runs NSIM perturbed twins per controller and family (parameters, noise, delay, quantisation, "
                     "friction, all), writes runs.csv (one row per simulation), leaderboard.md and box plots "
-                    "into --out. Each simulation draws from its own seed, so the rows do not depend on the engine.",
+                    "into --out. Each simulation draws from its own seed, so the rows do not depend on the engine. "
+                    "--spec bb01 runs Quanser's lever-arm BB01 twins (its own controllers, step and 1 ms physics).",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--controllers", default=None,
                    help="comma list: presets, pid, mpc, feedback-linearisation, sliding-mode, design JSON files; "

@@ -302,8 +302,8 @@ class DelayLine:
 @dataclass
 class LoopRecord:
     """What a run recorded every ``record_every`` periods: times (nrec,), true ball position,
-    beam angle and the motor voltage as applied (before its noise), each (nrec, nsim); and
-    which simulations reached an end stop."""
+    measured angle (the thesis' beam angle; a lever-arm rig's servo angle) and the motor voltage as
+    applied (before its noise), each (nrec, nsim); and which simulations reached an end stop."""
 
     t: np.ndarray
     x: np.ndarray

@@ -48,7 +48,3 @@ class LeverBatchRig(_Rig):
         """(ball position from the beam's centre m, servo load angle rad) of every simulation, now."""
         x, theta, _ = lm.true_state(self.qpos, self.ix, np)
         return x, theta
-
-    def beam_angle(self) -> np.ndarray:
-        """The beam angle alpha (rad) of every simulation, now."""
-        return lm.true_state(self.qpos, self.ix, np)[2]
