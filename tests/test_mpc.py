@@ -187,10 +187,11 @@ def test_default_mpc_settles_the_0_3_m_step_on_the_twin(capsys):
     from ballbeam.tools.cli import main
 
     spec = load_spec()
-    assert main(["simulate", "--controller", "mpc", "--reference", "0.3", "--duration", "20", "--json"]) == 0
+    assert main(["simulate", "--controller", "mpc", "--reference", "0.3", "--duration", "8", "--json"]) == 0
     m = json.loads(capsys.readouterr().out)
     e = spec.electronics
-    assert m["settling_time_5_s"] is not None and m["settling_time_5_s"] <= 15.0
+    # measured: 2.17 s (README); 8 s leaves the 1 s hold of the settling test and room for a slower twin
+    assert m["settling_time_5_s"] is not None and m["settling_time_5_s"] <= 3.0
     assert m["peak_voltage_V"] / e.amplifier_gain <= e.board_command_limit_V + 1e-9
     assert not m["left_beam"]
 
