@@ -167,3 +167,28 @@ def test_montecarlo_reports_progress_to_the_end(spec):
     done = [k for k, _ in calls]
     assert calls[-1] == (500, 500) and calls[0] == (0, 500)
     assert done == sorted(done) and 90 <= len(calls) <= 110          # about every 1 %
+
+
+def test_montecarlo_runs_a_saved_design_file_as_its_preset(tmp_path, capsys):
+    """A design JSON saved from preset 4.4.2 runs under montecarlo exactly as the preset does (same
+    twins, same seed), and a file that is no linear design is one line, exit 2."""
+    import json
+
+    from ballbeam.tools.cli import main
+
+    f = tmp_path / "d.json"
+    assert main(["design", "--preset", "4.4.2", "--save", str(f)]) == 0
+    capsys.readouterr()
+    base = ["montecarlo", "--nsim", "3", "--duration", "2", "--threads", "1", "--no-progress", "--json"]
+    assert main([*base, "--controller", "4.4.2"]) == 0
+    by_preset = json.loads(capsys.readouterr().out)
+    assert main([*base, "--controller", str(f)]) == 0
+    by_file = json.loads(capsys.readouterr().out)
+    for k in ("controller", "wall_time_s"):
+        by_preset.pop(k), by_file.pop(k)
+    assert by_file == by_preset
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"structure": "mpc"}))
+    assert main([*base, "--controller", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "vectorised linear design" in err[0]

@@ -16,7 +16,8 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
                     "damping, friction and position-sensor gain, under one vectorised controller; prints the "
                     "fraction that settle and the spread of the metrics.")
     p.add_argument("--controller", default=None,
-                   help="a thesis preset (default 4.6); a lever-arm spec (bb01): lqr (its default), lqr-ee222 or "
+                   help="a thesis preset (default 4.6) or a linear design JSON (state feedback or observer, e.g. "
+                        "examples/ars_design.json); a lever-arm spec (bb01): lqr (its default), lqr-ee222 or "
                         "its design JSON of 'ballbeam design --spec bb01 --save'")
     p.add_argument("--nsim", type=int, default=1000, help="number of perturbed twins")
     p.add_argument("--duration", type=float, default=20.0, help="run length (s)")
@@ -52,7 +53,7 @@ def run(args) -> int:
     check_args(args)
     from dataclasses import asdict, fields
 
-    from ballbeam.control.presets import PRESETS, DesignError, preset
+    from ballbeam.control.presets import PRESETS, DesignError
     from ballbeam.models.spec import load_spec
     from ballbeam.twin.montecarlo import Perturbation, monte_carlo
     from ballbeam.twin.scenario import Reference, Scenario, ScenarioError
@@ -70,8 +71,13 @@ def run(args) -> int:
             raise UserError(f"--deadzone-comp: a lever-arm spec ({args.spec}) has no dead-zone compensation to set")
         build_controller(args.controller, spec, 1.0 / spec.sampling.control_rate_Hz,
                          ControllerOptions(voltage_limit_V=spec.motor_voltage_limit_V))   # DesignError: one line
-    elif args.controller not in PRESETS:
-        raise DesignError(f"unknown preset {args.controller!r}; presets: {', '.join(PRESETS)}")
+    else:
+        from ballbeam.twin.robustness.chunk import linear_design
+        design = linear_design(spec, args.controller)     # a preset or a linear design file (e.g. ARS's)
+        if design is None:
+            raise DesignError(f"--controller {args.controller!r}: montecarlo runs one vectorised linear design: "
+                              f"a preset ({', '.join(PRESETS)}) or a state-feedback or observer design file "
+                              f"(`ballbeam robustness` runs the others)")
     deadzone = args.deadzone_comp != "off"
     if args.reference is None:
         from ballbeam.twin.robustness.study import default_reference_m
@@ -94,7 +100,7 @@ def run(args) -> int:
         res = _run_ray(args, spec, pert, h)
     else:
         with progress_bar(f"{args.nsim} twins", unit="step", enabled=not args.no_progress) as bar:
-            res = monte_carlo(spec, args.controller if lever else preset(spec, args.controller), nsim=args.nsim, duration_s=args.duration,
+            res = monte_carlo(spec, args.controller if lever else design, nsim=args.nsim, duration_s=args.duration,
                               reference_m=args.reference, perturbation=pert, seed=args.seed, nthread=args.threads,
                               deadzone_comp=deadzone, physics_dt_s=h, progress=bar)
     out = {"controller": args.controller, "perturbation": asdict(pert), **res.summary()}
