@@ -21,8 +21,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from ballbeam.twin.batch_loop import DelayLine, true_state
+from ballbeam.twin.batch_loop import DelayLine
 from ballbeam.twin.batch_loop import cores as _cores
+
+from ._layout import MODEL_FIELDS, Layout, ModelDraws
 
 __all__ = ["ScalarTwin", "BatchTwin", "RateFilter", "physics_step_s", "noise_spec", "RATE_CUTOFF_HZ"]
 
@@ -66,12 +68,6 @@ class RateFilter:
         return a * vx + b * (x - px), a * vth + b * (th - pth), x, th
 
 
-#: Model fields the randomisation scales: (MjModel field, index name in RigIndices, factor name).
-_DR_FIELDS = (("body_mass", "ball_body", "ball_mass"), ("body_inertia", "ball_body", "ball_mass"),
-              ("body_inertia", "beam_body", "beam_inertia"), ("dof_armature", "hinge_dof", "motor_inertia"),
-              ("dof_damping", "hinge_dof", "damping"), ("dof_frictionloss", "hinge_dof", "friction"))
-
-
 def _twin_plant(spec, dt_s: float, chain):
     from ballbeam.twin.sim import make_plant
     return make_plant("twin", spec, dt_s, chain)
@@ -96,9 +92,10 @@ class ScalarTwin:
         self.cond = CommandConditioner.from_constants(self.constants)
         self.amp = self.constants.amplifier_gain
         self.rates = RateFilter(self.dt_s)
-        m, ix = self.plant.model, self.plant.ix
-        self._nominal = {(f, getattr(ix, i)): np.array(getattr(m, f)[getattr(ix, i)]) for f, i, _ in _DR_FIELDS}
+        self.layout = Layout(spec, self.plant)
+        self.draws = ModelDraws(self.plant.model, self.plant.ix, spec, friction)
         self._modified = False
+        self._torque = 0.0
         self.rig = None
         self.delay_steps = 0
         self.board_V = self.motor_V = 0.0
@@ -113,12 +110,12 @@ class ScalarTwin:
 
     def _apply(self, factors: dict | None) -> None:
         import mujoco
-        m, ix = self.plant.model, self.plant.ix
+        m = self.plant.model
+        self._torque = self.draws.friction(factors)[1]
         if factors is None and not self._modified:
             return
-        for f, i, name in _DR_FIELDS:
-            nom = self._nominal[(f, getattr(ix, i))]
-            getattr(m, f)[getattr(ix, i)] = nom if factors is None else nom * factors[name]
+        for f, i, v in self.draws.fields(factors):
+            getattr(m, f)[i] = v
         mujoco.mj_setConst(m, self.plant.data)
         self._modified = factors is not None
 
@@ -135,7 +132,8 @@ class ScalarTwin:
         self.delay_steps = int(delay_steps)
         self.plant.delay_steps = r        # the plant holds its last input for r physics steps
         self._line = deque([0.0] * q) if q else None
-        self.rig.reset(x0_m, 0.0)
+        self.rig.reset(x0_m, 0.0)                 # the plant's reset clears the applied forces: the drawn
+        self.plant.data.qfrc_applied[self.draws.hinge_dof] = self._torque   # friction's constant part after it
         self.cond.reset()
         self.board_V = self.motor_V = 0.0
         x, th = self._measure()
@@ -160,7 +158,12 @@ class ScalarTwin:
         return x, rs[0], th, rs[1]
 
     def truth(self) -> tuple[float, float]:
+        """(ball position m, measured angle rad: the beam's, or a lever arm's servo angle)."""
         return self.plant.observe()
+
+    def alpha(self) -> float | None:
+        """A lever arm's beam angle (rad) now; None on the thesis' rig (its beam angle is theta)."""
+        return float(self.plant.extras()[0]) if self.layout.lever else None
 
     @property
     def at_stop(self) -> bool:
@@ -195,16 +198,17 @@ class BatchTwin:
                  inductance: bool = True, noise: bool = True, nthread: int = 0):
         import mujoco
         import mujoco.batch as mbatch
-        from ballbeam.models import model as mm
         from ballbeam.models.chain import Chain, ChainConstants
 
-        self._mj, self._mm = mujoco, mm
+        self._mj = mujoco
         self.spec, self.dt_s, self.nsim, self.n_samples = spec, float(dt_s), int(nsim), int(n_samples)
         self.chain = Chain(friction=friction, inductance=inductance, noise=noise)
-        plant = _twin_plant(spec, self.dt_s, self.chain)   # the scalar twin's model, sink, stops and origin
+        # the scalar twin's plant: its model, indices, stops, and its reset places each sub-env's ball
+        self._plant = plant = _twin_plant(spec, self.dt_s, self.chain)
         self.model, self.ix, self.nsub = plant.model, plant.ix, int(plant.n)
-        self.sink_m, self.stop_x_m = plant.sink_m, plant.stop_x_m
-        self._origin = plant._origin
+        self.stop_x_m = plant.stop_x_m
+        self.layout = Layout(spec, plant)
+        self.draws = ModelDraws(self.model, self.ix, spec, friction)
         self.constants = c = ChainConstants.from_spec(spec, self.dt_s, self.chain)
         # the noise comes from _Feed already scaled: unit levels where the chain has noise
         self._unit = replace(c, position_noise_V=1.0 if c.position_noise_V else 0.0,
@@ -214,10 +218,8 @@ class BatchTwin:
         self.batch = mbatch.Batch(self.model, nsim=self.nsim, nthread=nthread or _cores())
         self._qpos, self._qvel = self.batch.bind("qpos"), self.batch.bind("qvel")
         self._act, self._ctrl = self.batch.bind("act"), self.batch.bind("ctrl")
-        self._scratch = mujoco.MjData(self.model)
+        self._qfrc = self.batch.bind("qfrc_applied")
         self._ctrl_spec = int(mujoco.mjtState.mjSTATE_CTRL)
-        ix = self.ix
-        self._nominal = {(f, getattr(ix, i)): np.array(getattr(self.model, f)[getattr(ix, i)]) for f, i, _ in _DR_FIELDS}
         self._expanded = False
         n, S = self.nsim, self.n_samples
         self.pos_n, self.ang_n, self.in_n = np.zeros((n, S)), np.zeros((n, S)), np.zeros((n, S))
@@ -226,6 +228,7 @@ class BatchTwin:
         self.vx, self.vth = np.zeros(n), np.zeros(n)
         self.prev_x, self.prev_th = np.zeros(n), np.zeros(n)
         self.x_true, self.th_true = np.zeros(n), np.zeros(n)
+        self.alpha_true = np.zeros(n) if self.layout.lever else None   # a lever arm's beam angle
         self.board_V, self.motor_V = np.zeros(n), np.zeros(n)
         self.obs = np.zeros((n, 4))
         self.at_stop = np.zeros(n, dtype=bool)
@@ -246,27 +249,27 @@ class BatchTwin:
         """Start the sims ``ids`` at rest with the ball at ``x0_m``, their noise from ``seeds``."""
         from ballbeam.models.chain import ChainConstants, SignalChain
 
-        mj, mm, m, ix = self._mj, self._mm, self.model, self.ix
         ids = np.asarray(ids, dtype=np.int64)
-        if factors is not None:
+        if factors is not None or self._expanded:
             if not self._expanded:
-                for f, _, _ in _DR_FIELDS:
+                for f in MODEL_FIELDS:
                     self.batch.expand(f)
                 self._expanded = True
             for j, i in enumerate(ids):
-                for f, idx, name in _DR_FIELDS:
-                    self.batch.expand(f)[i, getattr(ix, idx)] = self._nominal[(f, getattr(ix, idx))] * factors[j][name]
-            self.batch.set_const()
-        self.batch.reset(ids=ids, stage=mj.mjtStage.mjSTAGE_NONE)
-        d = self._scratch
+                for f, idx, v in self.draws.fields(None if factors is None else factors[j]):
+                    self.batch.expand(f)[i, idx] = v
+            self.batch.set_const(ids)
+        self.batch.reset(ids=ids, stage=self._mj.mjtStage.mjSTAGE_NONE)
+        plant, hinge = self._plant, self.draws.hinge_dof
+        d = plant.data
         for j, i in enumerate(ids):
-            mj.mj_resetData(m, d)
-            mm.place_ball(m, d, float(x0_m[j]), 0.0, sink_m=self.sink_m)
+            plant.reset(float(x0_m[j]), 0.0)           # the single env's placing, on the nominal model
             self._qpos[i] = d.qpos
             self._qvel[i] = d.qvel
             if self._act.size:
                 self._act[i] = d.act
             self._ctrl[i] = d.ctrl
+            self._qfrc[i, hinge] = self.draws.friction(None if factors is None else factors[j])[1]
             scale = 1.0 if noise_scale is None else float(noise_scale[j])
             c = self.constants if scale == 1.0 else \
                 ChainConstants.from_spec(noise_spec(self.spec, scale), self.dt_s, self.chain)
@@ -284,15 +287,14 @@ class BatchTwin:
         self.motor_V[ids] = 0.0
         self.at_stop[ids] = False
         self.max_abs_theta[ids] = 0.0
-        xs, ths = self._along(self._qpos[ids][:, None, :])
-        self._sense(ids, xs, ths, first=True)
+        self._sense(ids, self._qpos[ids][:, None, :], first=True)
 
-    def _along(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(x along the beam, theta) from qpos of shape (n, m, nq)."""
-        return true_state(q, self.ix, self._origin)
-
-    def _sense(self, ids: np.ndarray, xs: np.ndarray, ths: np.ndarray, first: bool = False) -> None:
-        """The chain's sensor path, the calibration and the rates over the ticks of xs, ths (n, m)."""
+    def _sense(self, ids: np.ndarray, qpos: np.ndarray, first: bool = False) -> None:
+        """The chain's sensor path, the calibration and the rates over the ticks of ``qpos`` (n, m, nq)
+        at the ends of the periods."""
+        xs, ths, alphas = self.layout.truth(qpos)
+        if alphas is not None:
+            self.alpha_true[ids] = alphas[:, -1]
         k0 = self.k[ids]
         ch = self._chain(ids)
         c = self.constants
@@ -342,8 +344,7 @@ class BatchTwin:
         self._w_last[ids] = w_prev
         self.board_V[ids], self.motor_V[ids] = bo, u
         rec = self.batch.rollout(m * ns, control=ctrl, control_spec=self._ctrl_spec, record=("qpos",), ids=ids)["qpos"]
-        xs, ths = self._along(rec[:, ns - 1::ns])
-        self._sense(ids, xs, ths)
+        self._sense(ids, rec[:, ns - 1::ns])
 
     def physics_ticks(self) -> int:
         return int(self.k.sum()) * self.nsub

@@ -112,9 +112,13 @@ class BallBeamEnv(gym.Env):
 
     def _info(self) -> dict:
         xt, tht = self.twin.truth()
-        return {"t_s": self.sample_index * self.inner_dt_s, "x_true_m": float(xt), "theta_true_rad": float(tht),
+        info = {"t_s": self.sample_index * self.inner_dt_s, "x_true_m": float(xt), "theta_true_rad": float(tht),
                 "board_V": float(self.twin.board_V), "motor_V": float(self.twin.motor_V),
                 "reference_m": self.reference_m}
+        alpha = self.twin.alpha()
+        if alpha is not None:               # a lever arm: theta is the servo's angle, alpha the beam's
+            info["alpha_true_rad"] = alpha
+        return info
 
     def render(self):
         if self.render_mode is None:

@@ -34,7 +34,9 @@ __all__ = ["Episode", "draw_episode", "reference_at", "reward", "termination_cos
 class Episode:
     target_m: float          #: the step's target (fixed, drawn) or the square's amplitude
     x0_m: float
-    factors: dict | None     #: randomisation factors, or None
+    #: randomisation factors of the nominal model (``ball_mass``, ``beam_inertia``, ``motor_inertia``,
+    #: ``damping``; ``coulomb_pos`` and ``coulomb_neg`` of the spec's Coulomb levels c+ and c-), or None
+    factors: dict | None
     noise_scale: float
     chain_seed: int
     delay_steps: int = 0     #: computation delay in physics steps
@@ -60,8 +62,9 @@ def draw_episode(rng: np.random.Generator, o: EnvOptions, physics_step_s: float 
     factors = None
     if r.physical:
         factors = {"ball_mass": _factor(rng, r.ball_mass), "beam_inertia": _factor(rng, r.beam_inertia),
-                   "motor_inertia": _factor(rng, r.motor_inertia), "damping": _factor(rng, r.damping),
-                   "friction": _factor(rng, r.friction)}
+                   "motor_inertia": _factor(rng, r.motor_inertia), "damping": _factor(rng, r.damping)}
+        f = _factor(rng, r.friction)      # the parameters family: both Coulomb levels by one factor
+        factors["coulomb_pos"] = factors["coulomb_neg"] = f
     noise_scale = max(0.0, _factor(rng, r.noise)) if r.noise else 1.0
     seed = int(rng.integers(0, 2**31 - 1))
     delay = 0
@@ -70,6 +73,13 @@ def draw_episode(rng: np.random.Generator, o: EnvOptions, physics_step_s: float 
         if hi < lo:
             raise ValueError(f"randomisation.delay_s={r.delay_s} holds no whole physics step of {physics_step_s} s")
         delay = int(rng.integers(lo, hi + 1))
+    if r.coulomb_spread:
+        # the friction family: c+ and c- apart, uniform in 1 +- spread times the spec's levels (replacing
+        # the symmetric factor, as the robustness family "all" does); drawn last, so that the other
+        # options' episodes stay those of before
+        s = r.coulomb_spread
+        factors["coulomb_pos"] = float(rng.uniform(1.0 - s, 1.0 + s))
+        factors["coulomb_neg"] = float(rng.uniform(1.0 - s, 1.0 + s))
     return Episode(target, x0, factors, noise_scale, seed, delay)
 
 

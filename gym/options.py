@@ -29,6 +29,15 @@ class Randomisation:
     calibration, a policy's gains) keeps the nominal values, as on a rig whose numbers are not
     known exactly.
 
+    ``friction`` is the parameters family's: one Gaussian factor of both Coulomb levels ``c+`` and
+    ``c-``. ``coulomb_spread = s`` is the robustness issue's ``friction`` family
+    (``twin/robustness/families.py``, ``s = 0.5`` there): ``c+`` and ``c-`` drawn apart, each uniform
+    in ``[1 - s, 1 + s]`` times the spec's level, replacing ``friction``'s factor (as the family
+    ``all`` does). Either way the levels go into the model through the studies' one mapping,
+    ``twin.batch_loop.asymmetric_friction`` (the hinge's symmetric ``frictionloss`` of the mean and a
+    constant hinge torque of minus half the difference, relative to the compiled model;
+    :class:`ballbeam.gym._layout.ModelDraws`). A rig whose spec has no Coulomb friction (bb01) keeps none.
+
     ``delay_s = (lo, hi)`` is the computation delay between a sample and the output computed
     from it (the robustness issue's ``delay`` family: 0 to 5 ms): each episode draws it
     uniformly among the whole physics steps in ``[lo, hi]`` (the twin's step, 1 ms by default,
@@ -43,10 +52,12 @@ class Randomisation:
     friction: float = 0.0
     noise: float = 0.0
     delay_s: tuple[float, float] = (0.0, 0.0)
+    coulomb_spread: float = 0.0
 
     @property
     def physical(self) -> bool:
-        return any(getattr(self, f) != 0.0 for f in ("ball_mass", "beam_inertia", "motor_inertia", "damping", "friction"))
+        return any(getattr(self, f) != 0.0 for f in ("ball_mass", "beam_inertia", "motor_inertia", "damping", "friction",
+                                                     "coulomb_spread"))
 
     @property
     def active(self) -> bool:
@@ -149,8 +160,11 @@ class EnvOptions:
         if not (len(d) == 2 and all(isinstance(v, (int, float)) and math.isfinite(v) for v in d)
                 and 0.0 <= d[0] <= d[1] <= MAX_DELAY_S):
             raise ValueError(f"randomisation.delay_s={d!r}: (lo, hi) with 0 <= lo <= hi <= {MAX_DELAY_S} s")
+        s = self.randomisation.coulomb_spread
+        if not (isinstance(s, (int, float)) and math.isfinite(s) and 0.0 <= s < 1.0):
+            raise ValueError(f"randomisation.coulomb_spread={s}: a half-width in [0, 1) (levels stay positive)")
         for f in fields(Randomisation):
-            if f.name == "delay_s":
+            if f.name in ("delay_s", "coulomb_spread"):
                 continue
             v = getattr(self.randomisation, f.name)
             if not (math.isfinite(v) and 0.0 <= v < 1.0 / 3.0):

@@ -5,7 +5,9 @@ The physics of all sub-envs advances in one multithreaded batch call per env ste
 in numpy over the sub-envs (:class:`ballbeam.gym._backend.BatchTwin`). Sub-env ``i`` of
 ``reset(seed=s)`` is the single env of ``reset(seed=s + i)`` (Gymnasium's convention for its
 own vector envs): it draws the same episode, noise included, and steps through the same
-arithmetic, so the two give the same trajectories (tests/test_gym_vector.py).
+arithmetic, so the two give the same trajectories (tests/test_gym_vector.py), on the thesis' rig
+and on a lever-arm spec (``spec="bb01"``: theta the servo's angle, ``info["alpha_true_rad"]`` the
+beam's; tests/test_gym_lever_vector.py).
 
 Autoreset is Gymnasium's default ``NEXT_STEP``: the step after a sub-env's episode ends
 resets it (its action is ignored, reward 0) and returns its first observation.
@@ -50,10 +52,6 @@ class BallBeamVectorEnv(VectorEnv):
             raise ValueError("the episode length is the option duration_s")
         o = options_from_kwargs(options, kwargs)
         spec = B.load_spec(o.spec)
-        if spec.layout != "direct":   # BatchTwin places and reads the thesis' beam (models.model) only so far
-            raise ValueError(f"the vector env (mujoco.batch) runs the thesis' direct-drive rig only so far, not the "
-                             f"{spec.layout} layout of {spec.source}; make single envs, "
-                             f"gym.make('ballbeam/BallBeam-v0', spec=...), or gymnasium's sync vectorization")
         dt = B.inner_dt_s(spec)
         o = o.for_travel(spec.limits.ball_travel_m)   # the default references for this rig
         o.validate(spec.limits.ball_travel_m, dt)
@@ -135,9 +133,12 @@ class BallBeamVectorEnv(VectorEnv):
 
     def _infos(self) -> dict:
         tw = self.twin
-        return {"t_s": self.sample_index * self.inner_dt_s, "x_true_m": tw.x_true.copy(),
+        info = {"t_s": self.sample_index * self.inner_dt_s, "x_true_m": tw.x_true.copy(),
                 "theta_true_rad": tw.th_true.copy(), "board_V": tw.board_V.copy(), "motor_V": tw.motor_V.copy(),
                 "reference_m": self.reference_m.copy()}
+        if tw.alpha_true is not None:      # a lever arm: theta is the servo's angle, alpha the beam's
+            info["alpha_true_rad"] = tw.alpha_true.copy()
+        return info
 
     def close_extras(self, **kwargs):
         self.twin = None

@@ -1,5 +1,5 @@
 """The Gymnasium environments on ``spec="bb01"`` (the lever-arm layout): the twin env, the rig env on
-the virtual board, the defaults scaled to the BB01's travel, and the vector env's one-line refusal."""
+the virtual board, the defaults scaled to the BB01's travel (the vector env: tests/test_gym_lever_vector.py)."""
 
 import math
 
@@ -88,7 +88,3 @@ def test_rig_env_on_the_virtual_bb01_levels_and_steps(bb01):
     assert not term and math.isfinite(r)
     env.close()
 
-
-def test_vector_env_refuses_bb01_in_one_line():
-    with pytest.raises(ValueError, match="direct-drive rig only so far"):
-        gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="vector_entry_point", spec="bb01")
