@@ -23,6 +23,7 @@ def _pair(n, **kw):
          randomisation={"ball_mass": 0.1, "beam_inertia": 0.1, "motor_inertia": 0.1, "damping": 0.2,
                         "friction": 0.2, "noise": 0.3, "delay_s": (0.0, 0.005)}),
     dict(duration_s=0.3, env_step_s=0.01, randomisation={"delay_s": (0.002, 0.004)}),
+    dict(duration_s=0.3, reference="random_step", randomisation={"coulomb_spread": 0.5, "friction": 0.2}),
 ])
 def test_vector_equals_single_envs_bit_for_bit(kw):
     n, steps = 3, 100
