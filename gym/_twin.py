@@ -24,7 +24,9 @@ import numpy as np
 from ballbeam.twin.batch_loop import DelayLine
 from ballbeam.twin.batch_loop import cores as _cores
 
+from ._chain_draws import nominal_resolution, with_resolution, with_sensor_gain
 from ._layout import MODEL_FIELDS, Layout, ModelDraws
+from .episode import Episode
 
 __all__ = ["ScalarTwin", "BatchTwin", "RateFilter", "physics_step_s", "noise_spec", "RATE_CUTOFF_HZ"]
 
@@ -119,20 +121,25 @@ class ScalarTwin:
         mujoco.mj_setConst(m, self.plant.data)
         self._modified = factors is not None
 
-    def reset(self, x0_m: float, chain_seed: int, n_samples: int, *, factors: dict | None = None,
-              noise_scale: float = 1.0, delay_steps: int = 0) -> tuple[float, float, float, float]:
+    def reset(self, ep: Episode, n_samples: int) -> tuple[float, float, float, float]:
+        """Start the episode ``ep`` (its draws: :func:`~ballbeam.gym.episode.draw_episode`) with noise
+        for ``n_samples`` samples."""
         from ballbeam.control.closed_loop import ChainedPlant
         from ballbeam.models.chain import ChainConstants
 
-        self._apply(factors)
-        c = self.constants if noise_scale == 1.0 else \
-            ChainConstants.from_spec(noise_spec(self.spec, noise_scale), self.dt_s, self.chain)
-        self.rig = ChainedPlant(self.spec, self.plant, self.dt_s, seed=chain_seed, noise_samples=n_samples, constants=c)
-        q, r = divmod(int(delay_steps), self.substeps)
-        self.delay_steps = int(delay_steps)
+        self._apply(ep.factors)
+        c = self.constants if ep.noise_scale == 1.0 else \
+            ChainConstants.from_spec(noise_spec(self.spec, ep.noise_scale), self.dt_s, self.chain)
+        if ep.resolution is not None:
+            c = with_resolution(c, self.spec, *ep.resolution)
+        self._cal = c                             # the calibration: the nominal sensor gain
+        self.rig = ChainedPlant(self.spec, self.plant, self.dt_s, seed=ep.chain_seed, noise_samples=n_samples,
+                                constants=with_sensor_gain(c, ep.sensor_gain))
+        q, r = divmod(int(ep.delay_steps), self.substeps)
+        self.delay_steps = int(ep.delay_steps)
         self.plant.delay_steps = r        # the plant holds its last input for r physics steps
         self._line = deque([0.0] * q) if q else None
-        self.rig.reset(x0_m, 0.0)                 # the plant's reset clears the applied forces: the drawn
+        self.rig.reset(ep.x0_m, 0.0)              # the plant's reset clears the applied forces: the drawn
         self.plant.data.qfrc_applied[self.draws.hinge_dof] = self._torque   # friction's constant part after it
         self.cond.reset()
         self.board_V = self.motor_V = 0.0
@@ -142,7 +149,7 @@ class ScalarTwin:
 
     def _measure(self) -> tuple[float, float]:
         counts, v_ai = self.rig.sense()
-        return self.constants.calibrate(counts, v_ai)
+        return self._cal.calibrate(counts, v_ai)
 
     def tick(self, u_cmd_V: float) -> tuple[float, float, float, float]:
         rig = self.rig
@@ -229,6 +236,11 @@ class BatchTwin:
         self.prev_x, self.prev_th = np.zeros(n), np.zeros(n)
         self.x_true, self.th_true = np.zeros(n), np.zeros(n)
         self.alpha_true = np.zeros(n) if self.layout.lever else None   # a lever arm's beam angle
+        # the chain's draws: the position sensor's gain factor, (DAC bits, ADC bits, counts/rev)
+        self.sensor_gain = np.ones(n)
+        self._res0 = np.array(nominal_resolution(spec), dtype=np.int64)
+        self.resolution = np.tile(self._res0, (n, 1))
+        self._coarse = False
         self.board_V, self.motor_V = np.zeros(n), np.zeros(n)
         self.obs = np.zeros((n, 4))
         self.at_stop = np.zeros(n, dtype=bool)
@@ -238,18 +250,29 @@ class BatchTwin:
         self._line = DelayLine(self.delay_q)
         self._w_last = np.zeros(n)          # the plant's last input (motor volts + noise), for the r-step hold
 
+    def _constants(self, ids: np.ndarray, c):
+        """``c`` at the resolutions of the sims ``ids`` (``c`` itself while every sim has the spec's)."""
+        if not self._coarse:
+            return c
+        r = self.resolution[ids]
+        return with_resolution(c, self.spec, r[:, 0], r[:, 1], r[:, 2])
+
     def _chain(self, ids: np.ndarray):
         from ballbeam.models.chain import BatchChain
-        ch = BatchChain(self._unit, ids.size, self._feed)
+        ch = BatchChain(self._constants(ids, self._unit), ids.size, self._feed, sensor_gain_factor=self.sensor_gain[ids])
         ch.v_sen, ch.state = self.v_sen[ids], self.cmd_state[ids]
         return ch
 
-    def reset(self, ids: np.ndarray, x0_m: np.ndarray, seeds: list[int], *, factors: list[dict] | None = None,
-              noise_scale: np.ndarray | None = None, delay_steps: np.ndarray | None = None) -> None:
-        """Start the sims ``ids`` at rest with the ball at ``x0_m``, their noise from ``seeds``."""
+    def reset(self, ids: np.ndarray, eps: list[Episode]) -> None:
+        """Start the sims ``ids`` at rest on their episodes ``eps`` (the single env's draws)."""
         from ballbeam.models.chain import ChainConstants, SignalChain
 
         ids = np.asarray(ids, dtype=np.int64)
+        x0_m = np.array([e.x0_m for e in eps])
+        factors = [e.factors for e in eps] if any(e.factors is not None for e in eps) else None
+        self.sensor_gain[ids] = [e.sensor_gain for e in eps]
+        self.resolution[ids] = [self._res0 if e.resolution is None else e.resolution for e in eps]
+        self._coarse = bool(np.any(self.resolution != self._res0))
         if factors is not None or self._expanded:
             if not self._expanded:
                 for f in MODEL_FIELDS:
@@ -270,18 +293,18 @@ class BatchTwin:
                 self._act[i] = d.act
             self._ctrl[i] = d.ctrl
             self._qfrc[i, hinge] = self.draws.friction(None if factors is None else factors[j])[1]
-            scale = 1.0 if noise_scale is None else float(noise_scale[j])
+            scale = float(eps[j].noise_scale)
             c = self.constants if scale == 1.0 else \
                 ChainConstants.from_spec(noise_spec(self.spec, scale), self.dt_s, self.chain)
-            sc = SignalChain.from_constants(c, self.n_samples, int(seeds[j]))   # the single env's noise
+            sc = SignalChain.from_constants(c, self.n_samples, int(eps[j].chain_seed))   # the single env's noise
             self.pos_n[i], self.ang_n[i], self.in_n[i] = sc.position_noise_V, sc.angle_noise_rad, sc.input_noise_V
-        D = np.zeros(ids.size, dtype=np.int64) if delay_steps is None else np.asarray(delay_steps, dtype=np.int64)
+        D = np.array([e.delay_steps for e in eps], dtype=np.int64)
         self.delay_q[ids], self.delay_r[ids] = np.divmod(D, self.nsub)
         self._line.set_delay(ids, self.delay_q[ids])
         self._w_last[ids] = 0.0
         self.k[ids] = 0
         ch = self._chain(ids)
-        ch.reset(np.asarray(x0_m, dtype=float))          # the sensor filter settled at the ball
+        ch.reset(x0_m)                                   # the sensor filter settled at the ball
         self.v_sen[ids], self.cmd_state[ids] = ch.v_sen, 0.0
         self.board_V[ids] = 0.0
         self.motor_V[ids] = 0.0
@@ -297,7 +320,7 @@ class BatchTwin:
             self.alpha_true[ids] = alphas[:, -1]
         k0 = self.k[ids]
         ch = self._chain(ids)
-        c = self.constants
+        c = self._constants(ids, self.constants)     # calibrated for the sims' resolutions, at the nominal gain
         rates = self.rates
         rs = (self.vx[ids], self.vth[ids], self.prev_x[ids], self.prev_th[ids])
         m = xs.shape[1]

@@ -56,6 +56,7 @@ class BallBeamEnv(gym.Env):
         self.observation_space = observation_space(spec, dt)
         self.twin = B.ScalarTwin(spec, dt, friction=o.friction, inductance=o.inductance, noise=o.noise)
         self.physics_step_s = float(self.twin.model.opt.timestep)
+        self.resolution = B.nominal_resolution(spec)
         self.theta_limit_rad = float(spec.measured_angle_limit_rad)   # the beam's, or a lever-arm servo's
         self.travel_m = float(spec.limits.ball_travel_m)
         self._renderer = None
@@ -69,10 +70,8 @@ class BallBeamEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         o = self.options
-        ep = self.episode = draw_episode(self.np_random, o, self.physics_step_s)
-        n = self.max_steps * self.ticks_per_step + 1
-        obs = self.twin.reset(ep.x0_m, ep.chain_seed, n, factors=ep.factors, noise_scale=ep.noise_scale,
-                              delay_steps=ep.delay_steps)
+        ep = self.episode = draw_episode(self.np_random, o, self.physics_step_s, self.resolution)
+        obs = self.twin.reset(ep, self.max_steps * self.ticks_per_step + 1)
         self.steps = 0
         self.sample_index = 0
         self._action = 0.0

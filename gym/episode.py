@@ -29,6 +29,10 @@ from .options import EnvOptions
 
 __all__ = ["Episode", "draw_episode", "reference_at", "reward", "termination_cost"]
 
+#: the quantisation family's coarsest encoder: the spec's counts per revolution over 2^6
+#: (``twin.robustness.families.ENCODER_HALVINGS``)
+ENCODER_HALVINGS = 6
+
 
 @dataclass(frozen=True)
 class Episode:
@@ -40,6 +44,9 @@ class Episode:
     noise_scale: float
     chain_seed: int
     delay_steps: int = 0     #: computation delay in physics steps
+    sensor_gain: float = 1.0  #: the position sensor's gain, a factor of the nominal (the calibration keeps 1)
+    #: (DAC bits, ADC bits, encoder counts per revolution), or None for the spec's
+    resolution: tuple[int, int, int] | None = None
 
 
 def _factor(rng: np.random.Generator, rel: float) -> float:
@@ -52,9 +59,13 @@ def delay_steps_range(o: EnvOptions, physics_step_s: float) -> tuple[int, int]:
     return int(math.ceil(lo / physics_step_s - 1e-9)), int(math.floor(hi / physics_step_s + 1e-9))
 
 
-def draw_episode(rng: np.random.Generator, o: EnvOptions, physics_step_s: float | None = None) -> Episode:
+def draw_episode(rng: np.random.Generator, o: EnvOptions, physics_step_s: float | None = None,
+                 resolution: tuple[int, int, int] | None = None) -> Episode:
     """One episode's random choices, in a fixed order from the env's generator (the delay, drawn
-    last and only where ``randomisation.delay_s`` is set, needs the twin's ``physics_step_s``)."""
+    only where ``randomisation.delay_s`` is set, needs the twin's ``physics_step_s``; the
+    quantisation, only where ``randomisation.quantisation`` is set, the spec's ``resolution``,
+    ``_chain_draws.nominal_resolution``). Each option added since draws after the earlier ones,
+    so an episode of the earlier options stays the same."""
     target = float(rng.uniform(-o.reference_range_m, o.reference_range_m)) if o.reference == "random_step" \
         else float(o.reference_m)
     x0 = float(rng.uniform(-o.x0_range_m, o.x0_range_m)) if o.x0_range_m > 0 else 0.0
@@ -80,7 +91,15 @@ def draw_episode(rng: np.random.Generator, o: EnvOptions, physics_step_s: float 
         s = r.coulomb_spread
         factors["coulomb_pos"] = float(rng.uniform(1.0 - s, 1.0 + s))
         factors["coulomb_neg"] = float(rng.uniform(1.0 - s, 1.0 + s))
-    return Episode(target, x0, factors, noise_scale, seed, delay)
+    gain = _factor(rng, r.sensor_gain) if r.sensor_gain else 1.0
+    res = None
+    if r.quantisation:       # the quantisation family: DAC 8 to the spec's bits, ADC 10 to, encoder / 2^(0..6)
+        if resolution is None:
+            raise ValueError("randomisation.quantisation needs the spec's resolution")
+        dac, adc, cpr = resolution
+        res = (int(rng.integers(min(8, dac), dac + 1)), int(rng.integers(min(10, adc), adc + 1)),
+               int(cpr) >> int(rng.integers(ENCODER_HALVINGS + 1)))
+    return Episode(target, x0, factors, noise_scale, seed, delay, gain, res)
 
 
 def reference_at(o: EnvOptions, target_m, t_s):

@@ -38,6 +38,13 @@ class Randomisation:
     constant hinge torque of minus half the difference, relative to the compiled model;
     :class:`ballbeam.gym._layout.ModelDraws`). A rig whose spec has no Coulomb friction (bb01) keeps none.
 
+    ``sensor_gain`` is the parameters family's position-sensor gain (Gaussian, as the factors
+    above): the sensor reads ``f`` times the nominal span, calibrated with the nominal.
+    ``quantisation`` is the robustness issue's family of that name: each episode a DAC of 8 to
+    the spec's bits, an ADC of 10 to the spec's, an encoder of the spec's counts per revolution
+    over ``2^k``, ``k`` in 0..6 (each uniform), the calibration following the coarser resolution.
+    The ``noise`` family's 1x, 3x or 10x is ``noise``'s continuous scale here.
+
     ``delay_s = (lo, hi)`` is the computation delay between a sample and the output computed
     from it (the robustness issue's ``delay`` family: 0 to 5 ms): each episode draws it
     uniformly among the whole physics steps in ``[lo, hi]`` (the twin's step, 1 ms by default,
@@ -53,6 +60,8 @@ class Randomisation:
     noise: float = 0.0
     delay_s: tuple[float, float] = (0.0, 0.0)
     coulomb_spread: float = 0.0
+    sensor_gain: float = 0.0
+    quantisation: bool = False
 
     @property
     def physical(self) -> bool:
@@ -61,7 +70,7 @@ class Randomisation:
 
     @property
     def active(self) -> bool:
-        return self.physical or self.noise != 0.0 or self.delayed
+        return self.physical or self.noise != 0.0 or self.delayed or self.sensor_gain != 0.0 or self.quantisation
 
     @property
     def delayed(self) -> bool:
@@ -160,11 +169,13 @@ class EnvOptions:
         if not (len(d) == 2 and all(isinstance(v, (int, float)) and math.isfinite(v) for v in d)
                 and 0.0 <= d[0] <= d[1] <= MAX_DELAY_S):
             raise ValueError(f"randomisation.delay_s={d!r}: (lo, hi) with 0 <= lo <= hi <= {MAX_DELAY_S} s")
+        if not isinstance(self.randomisation.quantisation, bool):
+            raise ValueError(f"randomisation.quantisation={self.randomisation.quantisation!r}: true or false")
         s = self.randomisation.coulomb_spread
         if not (isinstance(s, (int, float)) and math.isfinite(s) and 0.0 <= s < 1.0):
             raise ValueError(f"randomisation.coulomb_spread={s}: a half-width in [0, 1) (levels stay positive)")
         for f in fields(Randomisation):
-            if f.name in ("delay_s", "coulomb_spread"):
+            if f.name in ("delay_s", "coulomb_spread", "quantisation"):
                 continue
             v = getattr(self.randomisation, f.name)
             if not (math.isfinite(v) and 0.0 <= v < 1.0 / 3.0):

@@ -69,6 +69,7 @@ class BallBeamVectorEnv(VectorEnv):
         self.twin = B.BatchTwin(spec, dt, n, self.max_steps * self.ticks_per_step + 1, friction=o.friction,
                                 inductance=o.inductance, noise=o.noise, nthread=nthread)
         self.physics_step_s = float(self.twin.model.opt.timestep)
+        self.resolution = B.nominal_resolution(spec)
         self.theta_limit_rad = float(spec.measured_angle_limit_rad)   # the beam's, or a lever-arm servo's
         self.travel_m = float(spec.limits.ball_travel_m)
         self._rngs = [seeding.np_random(None)[0] for _ in range(n)]
@@ -81,11 +82,8 @@ class BallBeamVectorEnv(VectorEnv):
 
     def _reset_ids(self, ids: np.ndarray) -> None:
         o = self.options
-        eps = [draw_episode(self._rngs[i], o, self.physics_step_s) for i in ids]
-        factors = [e.factors for e in eps] if o.randomisation.physical else None
-        noise = np.array([e.noise_scale for e in eps])
-        self.twin.reset(ids, np.array([e.x0_m for e in eps]), [e.chain_seed for e in eps], factors=factors,
-                        noise_scale=noise, delay_steps=np.array([e.delay_steps for e in eps]))
+        eps = [draw_episode(self._rngs[i], o, self.physics_step_s, self.resolution) for i in ids]
+        self.twin.reset(ids, eps)
         self.targets[ids] = [e.target_m for e in eps]
         self.steps[ids] = 0
         self.sample_index[ids] = 0

@@ -46,7 +46,7 @@ def _compare(venv, sync, acts, seed):
     dict(duration_s=0.3, reference="square", square_period_s=0.2, noise=False),
     dict(duration_s=0.3, randomisation={"ball_mass": 0.1, "beam_inertia": 0.1, "motor_inertia": 0.1,
                                         "damping": 0.2, "coulomb_spread": 0.5, "noise": 0.3,
-                                        "delay_s": (0.0, 0.03)}),
+                                        "delay_s": (0.0, 0.03), "sensor_gain": 0.05, "quantisation": True}),
 ])
 def test_vector_equals_gymnasiums_sync_vector_of_single_envs(kw):
     """Measured: no difference at all (the same MuJoCo steps, the same arithmetic), through the

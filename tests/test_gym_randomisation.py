@@ -127,3 +127,53 @@ def test_coulomb_spread_out_of_range_is_one_line():
     for bad in (-0.1, 1.0, float("nan")):
         with pytest.raises(ValueError, match="coulomb_spread"):
             gym.make(bg.ENV_ID, randomisation={"coulomb_spread": bad})
+
+
+@pytest.mark.parametrize("spec", [None, "bb01"])
+def test_quantisation_draws_the_family_and_the_readings_sit_on_its_grid(spec):
+    """The quantisation family: DAC 8 to the spec's bits, ADC 10 to the spec's, the encoder's counts over
+    2^(0..6); every observation is then on the coarser grid it is calibrated for (theta a whole number
+    of encoder steps, x a whole number of ADC codes) and every board output a whole DAC code."""
+    s = load_spec(spec)
+    e = s.electronics
+    env = gym.make(bg.ENV_ID, spec=spec, duration_s=0.5, reference="random_step",
+                   randomisation={"quantisation": True})
+    u = env.unwrapped
+    seen = set()
+    for seed in range(4):
+        obs, info = env.reset(seed=seed)
+        dac, adc, cpr = u.episode.resolution
+        seen.add((dac, adc, cpr))
+        assert 8 <= dac <= e.board_ao_bits and 10 <= adc <= e.board_ai_bits
+        assert s.counts_per_rev % cpr == 0 and (s.counts_per_rev // cpr).bit_length() - 1 <= 6
+        gain, lsb_ai, lsb_ao = e.sensor_amplifier_gain * e.sensor_supply_V, 2 * e.board_ai_range_V / 2 ** adc, \
+            2 * e.board_ao_range_V / 2 ** dac
+        for _ in range(20):
+            obs, _, term, _, info = env.step([3.0 if seed % 2 else -3.0])
+            steps = obs[2] * cpr / (2 * np.pi)
+            codes = (e.sensor_centre_fraction - obs[0] / s.beam.length_m) * gain / lsb_ai
+            assert abs(steps - round(steps)) < 1e-6 and abs(codes - round(codes)) < 1e-6
+            assert abs(info["board_V"] / lsb_ao - round(info["board_V"] / lsb_ao)) < 1e-9
+            if term:
+                break
+    assert len(seen) == 4                          # four seeds, four resolutions
+    env.close()
+
+
+def test_a_sensor_gain_off_its_nominal_reads_the_ball_off_by_that_factor():
+    """The plant's sensor reads f times the nominal span, its calibration the nominal: a ball at rest at
+    x0 reads L (c - f (c - x0/L)), to within one ADC code (noise off)."""
+    s = load_spec()
+    e = s.electronics
+    L, c = s.beam.length_m, e.sensor_centre_fraction
+    lsb_x = 2 * e.board_ai_range_V / 2 ** e.board_ai_bits / (e.sensor_amplifier_gain * e.sensor_supply_V) * L
+    env = gym.make(bg.ENV_ID, noise=False, x0_range_m=0.15, randomisation={"sensor_gain": 0.1})
+    off = []
+    for seed in range(6):
+        obs, info = env.reset(seed=seed)
+        f = env.unwrapped.episode.sensor_gain
+        x0 = info["x_true_m"]
+        assert abs(obs[0] - L * (c - f * (c - x0 / L))) <= lsb_x
+        off.append(abs(f - 1.0))
+    assert max(off) > 0.05                  # the draws moved the gain by more than the quantisation shows
+    env.close()

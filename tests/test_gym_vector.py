@@ -24,6 +24,7 @@ def _pair(n, **kw):
                         "friction": 0.2, "noise": 0.3, "delay_s": (0.0, 0.005)}),
     dict(duration_s=0.3, env_step_s=0.01, randomisation={"delay_s": (0.002, 0.004)}),
     dict(duration_s=0.3, reference="random_step", randomisation={"coulomb_spread": 0.5, "friction": 0.2}),
+    dict(duration_s=0.3, reference="random_step", randomisation={"sensor_gain": 0.05, "quantisation": True}),
 ])
 def test_vector_equals_single_envs_bit_for_bit(kw):
     n, steps = 3, 100

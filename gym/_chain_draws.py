@@ -1,0 +1,40 @@
+"""The chain side of the randomisation: a sub-env's sensor gain and its converters' and encoder's resolution.
+
+As a robustness study's chunk builds its chain (``twin/robustness/chunk.py``, the families
+``parameters`` and ``quantisation``): coarser converters and encoder change the
+:class:`~ballbeam.models.chain.ChainConstants` of the chain *and* of the calibration (the
+controller's side is calibrated for the coarser resolution), while a sensor gain off its
+nominal is the plant's sensor only (the calibration keeps the nominal gain, as
+``BatchChain(sensor_gain_factor=...)``), its noise the nominal sensor's. The same functions
+serve one env (ints and floats) and the batch (arrays over the sub-envs), so both compute the
+same numbers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+__all__ = ["nominal_resolution", "with_resolution", "with_sensor_gain"]
+
+
+def nominal_resolution(spec) -> tuple[int, int, int]:
+    """(DAC bits, ADC bits, encoder counts per revolution) of the spec."""
+    e = spec.electronics
+    return int(e.board_ao_bits), int(e.board_ai_bits), int(spec.counts_per_rev)
+
+
+def with_resolution(c, spec, dac_bits, adc_bits, counts_per_rev):
+    """The constants ``c`` with the converters' bits and the encoder's counts per revolution given
+    (ints, or arrays of them); their ranges stay the spec's."""
+    import numpy as np
+
+    e = spec.electronics
+    return replace(c, ao_lsb_V=2 * e.board_ao_range_V / 2.0 ** dac_bits, ao_top=2 ** (dac_bits - 1) - 1,
+                   ai_lsb_V=2 * e.board_ai_range_V / 2.0 ** adc_bits, ai_top=2 ** (adc_bits - 1) - 1,
+                   counts_per_rad=counts_per_rev / (2 * np.pi), rad_per_count=2.0 * np.pi / counts_per_rev)
+
+
+def with_sensor_gain(c, factor: float):
+    """The plant-side constants of a position sensor whose gain is ``factor`` times the nominal
+    (:class:`~ballbeam.models.chain.SignalChain` reads ``sensor_gain_V``; the noise stays the nominal's)."""
+    return c if factor == 1.0 else replace(c, sensor_gain_V=c.sensor_gain_V * factor)
