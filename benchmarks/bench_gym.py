@@ -8,7 +8,9 @@ set against the ``mujoco.rollout`` floor: the same model, ``--num-envs`` simulat
 number of physics steps with the controls given up front (no chain, no Python per tick), on
 the same threads, measured in the same run. Target (issue 16): vector >= 4x single env-steps/s.
 
-    python benchmarks/bench_gym.py [--num-envs 256] [--steps 300] [--threads 0] [--repeat 3]
+    python benchmarks/bench_gym.py [--num-envs 256] [--steps 300] [--threads 0] [--repeat 3] [--spec bb01]
+
+``--spec bb01`` times the lever-arm rig (100 Hz: one inner tick of ten 1 ms physics steps an env step).
 
 The machine may be shared: figures are best-of ``--repeat`` interleaved runs, and still noisy where other work runs.
 """
@@ -26,6 +28,7 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=300, help="env steps timed (each env)")
     ap.add_argument("--threads", type=int, default=0, help="batch and rollout threads (0: every CPU allowed)")
     ap.add_argument("--repeat", type=int, default=3, help="timings per figure; the best is printed")
+    ap.add_argument("--spec", default=None, help="rig spec (a built-in name such as bb01, or a TOML); default: the thesis' rig")
     args = ap.parse_args(argv)
     if args.num_envs < 1 or args.steps < 1 or args.repeat < 1 or args.threads < 0:
         ap.error("--num-envs, --steps and --repeat must be positive, --threads non-negative")
@@ -42,7 +45,7 @@ def main(argv=None) -> int:
     rng = np.random.default_rng(0)
     acts = rng.uniform(-6.0, 6.0, (steps, n, 1))
 
-    env = gym.make("ballbeam/BallBeam-v0")
+    env = gym.make("ballbeam/BallBeam-v0", spec=args.spec)
     m = env.unwrapped.ticks_per_step
 
     def single() -> float:
@@ -55,7 +58,7 @@ def main(argv=None) -> int:
         return time.perf_counter() - t0
 
     venv = gym.make_vec("ballbeam/BallBeam-v0", num_envs=n, vectorization_mode="vector_entry_point",
-                        nthread=args.threads)
+                        nthread=args.threads, spec=args.spec)
 
     def vector() -> float:
         venv.reset(seed=0)
@@ -69,9 +72,7 @@ def main(argv=None) -> int:
     nthread = args.threads or _cores()
     data = [mujoco.MjData(model) for _ in range(nthread)]
     spec_full = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    d0 = mujoco.MjData(model)
-    from ballbeam.models import model as mm
-    mm.place_ball(model, d0, 0.0, 0.0, sink_m=tw.sink_m)
+    d0 = tw.start_data(0.0)            # the sub-envs' start: the ball at rest at the centre
     size = mujoco.mj_stateSize(model, spec_full)
     x0 = np.empty(size)
     mujoco.mj_getState(model, d0, x0, spec_full)
@@ -95,7 +96,8 @@ def main(argv=None) -> int:
     ticks_vector = n * steps * m * ns / t_vector
     ticks_floor = n * steps * m * ns / t_floor
     ticks_single = steps * m * ns / t_single
-    print(f"env step {env.unwrapped.options.env_step_s * 1e3:g} ms ({m} inner ticks), {steps} steps, "
+    print(f"{env.unwrapped.rig_spec.source}: env step {env.unwrapped.options.env_step_s * 1e3:g} ms "
+          f"({m} inner ticks of {ns} physics steps), {steps} steps, "
           f"{nthread} threads, best of {args.repeat}")
     print(f"  gym.make, 1 env:          {sps_single:10.0f} env-steps/s  ({ticks_single:10.0f} physics ticks/s)")
     print(f"  make_vec, {n} envs: {sps_vector:10.0f} env-steps/s  ({ticks_vector:10.0f} physics ticks/s)")

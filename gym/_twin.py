@@ -250,6 +250,12 @@ class BatchTwin:
         self._line = DelayLine(self.delay_q)
         self._w_last = np.zeros(n)          # the plant's last input (motor volts + noise), for the r-step hold
 
+    def start_data(self, x0_m: float = 0.0):
+        """The scalar plant's MjData at rest with the ball at ``x0_m`` on the nominal model (what a sub-env's
+        reset copies into the batch; for a benchmark's floor of the same start)."""
+        self._plant.reset(float(x0_m), 0.0)
+        return self._plant.data
+
     def _constants(self, ids: np.ndarray, c):
         """``c`` at the resolutions of the sims ``ids`` (``c`` itself while every sim has the spec's)."""
         if not self._coarse:
