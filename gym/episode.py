@@ -29,10 +29,6 @@ from .options import EnvOptions
 
 __all__ = ["Episode", "draw_episode", "reference_at", "reward", "termination_cost"]
 
-#: the quantisation family's coarsest encoder: the spec's counts per revolution over 2^6
-#: (``twin.robustness.families.ENCODER_HALVINGS``)
-ENCODER_HALVINGS = 6
-
 
 @dataclass(frozen=True)
 class Episode:
@@ -94,6 +90,8 @@ def draw_episode(rng: np.random.Generator, o: EnvOptions, physics_step_s: float 
     gain = _factor(rng, r.sensor_gain) if r.sensor_gain else 1.0
     res = None
     if r.quantisation:       # the quantisation family: DAC 8 to the spec's bits, ADC 10 to, encoder / 2^(0..6)
+        from ballbeam.twin.robustness.families import ENCODER_HALVINGS
+
         if resolution is None:
             raise ValueError("randomisation.quantisation needs the spec's resolution")
         dac, adc, cpr = resolution

@@ -177,3 +177,24 @@ def test_a_sensor_gain_off_its_nominal_reads_the_ball_off_by_that_factor():
         off.append(abs(f - 1.0))
     assert max(off) > 0.05                  # the draws moved the gain by more than the quantisation shows
     env.close()
+
+
+def test_the_new_draws_leave_the_earlier_options_episodes_as_they_were():
+    """coulomb_spread, sensor_gain and quantisation draw after everything else: with them on, an episode's
+    other draws (target, start, factors, noise seed, delay) are those of the options without them."""
+    from ballbeam.gym.episode import draw_episode
+    from ballbeam.gym.options import EnvOptions, Randomisation
+
+    base = dict(ball_mass=0.1, damping=0.2, friction=0.2, noise=0.3, delay_s=(0.0, 0.005))
+    old = EnvOptions(reference="random_step", x0_range_m=0.05, randomisation=Randomisation(**base)).for_travel(0.35)
+    new = EnvOptions(reference="random_step", x0_range_m=0.05, randomisation=Randomisation(
+        **base, coulomb_spread=0.5, sensor_gain=0.02, quantisation=True)).for_travel(0.35)
+    for seed in range(5):
+        a = draw_episode(np.random.default_rng(seed), old, 0.001, (12, 14, 400000))
+        b = draw_episode(np.random.default_rng(seed), new, 0.001, (12, 14, 400000))
+        keep = ("ball_mass", "beam_inertia", "motor_inertia", "damping")
+        assert (a.target_m, a.x0_m, a.noise_scale, a.chain_seed, a.delay_steps) == \
+            (b.target_m, b.x0_m, b.noise_scale, b.chain_seed, b.delay_steps)
+        assert all(a.factors[k] == b.factors[k] for k in keep)
+        assert a.factors["coulomb_pos"] == a.factors["coulomb_neg"] != b.factors["coulomb_pos"]
+        assert a.sensor_gain == 1.0 != b.sensor_gain and a.resolution is None and b.resolution is not None
