@@ -34,10 +34,15 @@ __all__ = ["Episode", "draw_episode", "reference_at", "reward", "termination_cos
 class Episode:
     target_m: float          #: the step's target (fixed, drawn) or the square's amplitude
     x0_m: float
-    factors: dict | None     #: randomisation factors, or None
+    #: randomisation factors of the nominal model (``ball_mass``, ``beam_inertia``, ``motor_inertia``,
+    #: ``damping``; ``coulomb_pos`` and ``coulomb_neg`` of the spec's Coulomb levels c+ and c-), or None
+    factors: dict | None
     noise_scale: float
     chain_seed: int
     delay_steps: int = 0     #: computation delay in physics steps
+    sensor_gain: float = 1.0  #: the position sensor's gain, a factor of the nominal (the calibration keeps 1)
+    #: (DAC bits, ADC bits, encoder counts per revolution), or None for the spec's
+    resolution: tuple[int, int, int] | None = None
 
 
 def _factor(rng: np.random.Generator, rel: float) -> float:
@@ -50,9 +55,13 @@ def delay_steps_range(o: EnvOptions, physics_step_s: float) -> tuple[int, int]:
     return int(math.ceil(lo / physics_step_s - 1e-9)), int(math.floor(hi / physics_step_s + 1e-9))
 
 
-def draw_episode(rng: np.random.Generator, o: EnvOptions, physics_step_s: float | None = None) -> Episode:
+def draw_episode(rng: np.random.Generator, o: EnvOptions, physics_step_s: float | None = None,
+                 resolution: tuple[int, int, int] | None = None) -> Episode:
     """One episode's random choices, in a fixed order from the env's generator (the delay, drawn
-    last and only where ``randomisation.delay_s`` is set, needs the twin's ``physics_step_s``)."""
+    only where ``randomisation.delay_s`` is set, needs the twin's ``physics_step_s``; the
+    quantisation, only where ``randomisation.quantisation`` is set, the spec's ``resolution``,
+    ``_chain_draws.nominal_resolution``). Each option added since draws after the earlier ones,
+    so an episode of the earlier options stays the same."""
     target = float(rng.uniform(-o.reference_range_m, o.reference_range_m)) if o.reference == "random_step" \
         else float(o.reference_m)
     x0 = float(rng.uniform(-o.x0_range_m, o.x0_range_m)) if o.x0_range_m > 0 else 0.0
@@ -60,8 +69,9 @@ def draw_episode(rng: np.random.Generator, o: EnvOptions, physics_step_s: float 
     factors = None
     if r.physical:
         factors = {"ball_mass": _factor(rng, r.ball_mass), "beam_inertia": _factor(rng, r.beam_inertia),
-                   "motor_inertia": _factor(rng, r.motor_inertia), "damping": _factor(rng, r.damping),
-                   "friction": _factor(rng, r.friction)}
+                   "motor_inertia": _factor(rng, r.motor_inertia), "damping": _factor(rng, r.damping)}
+        f = _factor(rng, r.friction)      # the parameters family: both Coulomb levels by one factor
+        factors["coulomb_pos"] = factors["coulomb_neg"] = f
     noise_scale = max(0.0, _factor(rng, r.noise)) if r.noise else 1.0
     seed = int(rng.integers(0, 2**31 - 1))
     delay = 0
@@ -70,7 +80,24 @@ def draw_episode(rng: np.random.Generator, o: EnvOptions, physics_step_s: float 
         if hi < lo:
             raise ValueError(f"randomisation.delay_s={r.delay_s} holds no whole physics step of {physics_step_s} s")
         delay = int(rng.integers(lo, hi + 1))
-    return Episode(target, x0, factors, noise_scale, seed, delay)
+    if r.coulomb_spread:
+        # the friction family: c+ and c- apart, uniform in 1 +- spread times the spec's levels (replacing
+        # the symmetric factor, as the robustness family "all" does); drawn last, so that the other
+        # options' episodes stay those of before
+        s = r.coulomb_spread
+        factors["coulomb_pos"] = float(rng.uniform(1.0 - s, 1.0 + s))
+        factors["coulomb_neg"] = float(rng.uniform(1.0 - s, 1.0 + s))
+    gain = _factor(rng, r.sensor_gain) if r.sensor_gain else 1.0
+    res = None
+    if r.quantisation:       # the quantisation family: DAC 8 to the spec's bits, ADC 10 to, encoder / 2^(0..6)
+        from ballbeam.twin.robustness.families import ENCODER_HALVINGS
+
+        if resolution is None:
+            raise ValueError("randomisation.quantisation needs the spec's resolution")
+        dac, adc, cpr = resolution
+        res = (int(rng.integers(min(8, dac), dac + 1)), int(rng.integers(min(10, adc), adc + 1)),
+               int(cpr) >> int(rng.integers(ENCODER_HALVINGS + 1)))
+    return Episode(target, x0, factors, noise_scale, seed, delay, gain, res)
 
 
 def reference_at(o: EnvOptions, target_m, t_s):
