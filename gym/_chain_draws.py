@@ -25,13 +25,8 @@ def nominal_resolution(spec) -> tuple[int, int, int]:
 
 def with_resolution(c, spec, dac_bits, adc_bits, counts_per_rev):
     """The constants ``c`` with the converters' bits and the encoder's counts per revolution given
-    (ints, or arrays of them); their ranges stay the spec's."""
-    import numpy as np
-
-    e = spec.electronics
-    return replace(c, ao_lsb_V=2 * e.board_ao_range_V / 2.0 ** dac_bits, ao_top=2 ** (dac_bits - 1) - 1,
-                   ai_lsb_V=2 * e.board_ai_range_V / 2.0 ** adc_bits, ai_top=2 ** (adc_bits - 1) - 1,
-                   counts_per_rad=counts_per_rev / (2 * np.pi), rad_per_count=2.0 * np.pi / counts_per_rev)
+    (ints, or arrays of them): :meth:`~ballbeam.models.chain.ChainConstants.with_resolution`."""
+    return c.with_resolution(spec, dac_bits, adc_bits, counts_per_rev)
 
 
 def with_sensor_gain(c, factor: float):

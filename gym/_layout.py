@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ballbeam.twin.batch_loop import asymmetric_friction, true_state
+from ballbeam.twin.batch_loop import hinge_friction, true_state
 
 __all__ = ["Layout", "ModelDraws", "SCALED_FIELDS", "MODEL_FIELDS"]
 
@@ -78,11 +78,8 @@ class ModelDraws:
         """(hinge ``frictionloss``, applied hinge torque N m) of a draw; (compiled, 0) for None."""
         if factors is None:
             return self.frictionloss0, 0.0
-        loss, bias = asymmetric_friction(*self.coulomb_N_m(factors))
-        s = self.law.symmetric_N_m
-        # scaled from the compiled level, so that the spec's levels give the compiled model exactly
-        loss = self.frictionloss0 * (loss / s) if s > 0 else loss
-        return float(loss), float(bias - self.law.bias_N_m)
+        loss, bias = hinge_friction(self.frictionloss0, self.law, *self.coulomb_N_m(factors))
+        return float(loss), float(bias)
 
     def fields(self, factors: dict | None) -> list[tuple[str, int, np.ndarray | float]]:
         """(MjModel field, index, value) of every field a draw sets (the nominal ones for None)."""

@@ -90,13 +90,11 @@ def draw_episode(rng: np.random.Generator, o: EnvOptions, physics_step_s: float 
     gain = _factor(rng, r.sensor_gain) if r.sensor_gain else 1.0
     res = None
     if r.quantisation:       # the quantisation family: DAC 8 to the spec's bits, ADC 10 to, encoder / 2^(0..6)
-        from ballbeam.twin.robustness.families import ENCODER_HALVINGS
+        from ballbeam.twin.robustness.families import draw_resolution
 
         if resolution is None:
             raise ValueError("randomisation.quantisation needs the spec's resolution")
-        dac, adc, cpr = resolution
-        res = (int(rng.integers(min(8, dac), dac + 1)), int(rng.integers(min(10, adc), adc + 1)),
-               int(cpr) >> int(rng.integers(ENCODER_HALVINGS + 1)))
+        res = draw_resolution(rng, *resolution)
     return Episode(target, x0, factors, noise_scale, seed, delay, gain, res)
 
 

@@ -26,7 +26,7 @@ reproducible bit for bit.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -92,6 +92,16 @@ class ChainConstants:
     angle_noise_rad: float
     input_noise_V: float       #: std of the noise on the motor voltage (0: off)
     sensor_centre: float = 0.5  #: the sensor's reading at the beam's centre, a fraction of sensor_gain_V
+
+    def with_resolution(self, spec: RigSpec, dac_bits, adc_bits, counts_per_rev) -> "ChainConstants":
+        """These constants with the converters' bits and the encoder's counts per revolution given
+        (ints, or numpy arrays of them, one per simulation); the converters' ranges stay the spec's.
+        The robustness study's ``quantisation`` family and the Gymnasium randomisation use it, for the
+        chain and its calibration alike (software calibrated for the coarser resolution)."""
+        e = spec.electronics
+        return replace(self, ao_lsb_V=2 * e.board_ao_range_V / 2.0 ** dac_bits, ao_top=2 ** (dac_bits - 1) - 1,
+                       ai_lsb_V=2 * e.board_ai_range_V / 2.0 ** adc_bits, ai_top=2 ** (adc_bits - 1) - 1,
+                       counts_per_rad=counts_per_rev / (2 * np.pi), rad_per_count=2.0 * np.pi / counts_per_rev)
 
     @classmethod
     def from_spec(cls, spec: RigSpec, dt_s: float, chain: Chain = Chain()) -> "ChainConstants":

@@ -37,7 +37,7 @@ import mujoco
 import numpy as np
 
 __all__ = ["LoopOptions", "RigDraws", "BatchRig", "make_rig", "scalar_bank", "apply_draws", "split_delay", "DelayLine", "LoopRecord",
-           "run_loop", "asymmetric_friction", "true_state", "physics_step_s", "substeps", "cores"]
+           "run_loop", "asymmetric_friction", "hinge_friction", "true_state", "physics_step_s", "substeps", "cores"]
 
 
 @dataclass(frozen=True)
@@ -120,16 +120,27 @@ def apply_draws(batch, model, ix, draws: RigDraws, law0) -> tuple[np.ndarray, np
     inertia[:, ix.beam_body] = model.body_inertia[ix.beam_body] * np.asarray(draws.beam_inertia)[:, None]
     batch.expand("dof_armature")[:, ix.hinge_dof] = model.dof_armature[ix.hinge_dof] * draws.motor_inertia
     batch.expand("dof_damping")[:, ix.hinge_dof] = model.dof_damping[ix.hinge_dof] * draws.damping
-    loss, bias = asymmetric_friction(draws.coulomb_pos_N_m, draws.coulomb_neg_N_m)
-    # the compiled model carries the spec's law (models/build.py): the symmetric level as the hinge's
-    # frictionloss (scaled, so that the compiled value stays the reference) and the constant part as
-    # the dcmotor's cogging; only the drawn change of the constant part goes on as an applied torque
-    if law0.symmetric_N_m > 0:
-        batch.expand("dof_frictionloss")[:, ix.hinge_dof] = \
-            model.dof_frictionloss[ix.hinge_dof] * (loss / law0.symmetric_N_m)
-    else:
-        batch.expand("dof_frictionloss")[:, ix.hinge_dof] = loss
-    return mass[:, ix.ball_body].copy(), bias - law0.bias_N_m
+    loss, bias = hinge_friction(model.dof_frictionloss[ix.hinge_dof], law0, draws.coulomb_pos_N_m,
+                                draws.coulomb_neg_N_m)
+    batch.expand("dof_frictionloss")[:, ix.hinge_dof] = loss
+    return mass[:, ix.ball_body].copy(), bias
+
+
+def hinge_friction(frictionloss0, law0, c_pos, c_neg):
+    """(hinge ``frictionloss``, applied hinge torque N m) that give Coulomb levels ``c_pos``, ``c_neg``
+    (floats or arrays) on a model compiled with ``frictionloss0`` and the
+    :class:`~ballbeam.models.friction.FrictionLaw` ``law0``.
+
+    The compiled model carries the spec's law (models/build.py): the symmetric level as the hinge's
+    frictionloss and, on the thesis' rig, the constant part as the dcmotor's cogging. So the drawn
+    symmetric level (:func:`asymmetric_friction`) is scaled from the compiled frictionloss (the spec's
+    levels give the compiled value exactly) and only the drawn change of the constant part goes on as
+    an applied torque. The batched studies and the Gymnasium randomisation both use it."""
+    loss, bias = asymmetric_friction(c_pos, c_neg)
+    s = law0.symmetric_N_m
+    if s > 0:
+        loss = frictionloss0 * (loss / s)
+    return loss, bias - law0.bias_N_m
 
 
 def split_delay(delay_s, control_dt_s: float, physics_dt_s: float) -> tuple[np.ndarray, np.ndarray]:

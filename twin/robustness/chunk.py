@@ -32,7 +32,7 @@ from __future__ import annotations
 import json
 import os
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -163,12 +163,9 @@ def run_chunk(task: ChunkTask, progress=None, controls_out: list | None = None) 
                    dt, opts, delay_substeps=held)
 
     base = ChainConstants.from_spec(spec, dt, Chain(noise=True))
-    e = spec.electronics
     dac_bits, adc_bits = col["dac_bits"].astype(np.int64), col["adc_bits"].astype(np.int64)
     cpr = col["encoder_counts_per_rev"]
-    chain = replace(base, ao_lsb_V=2 * e.board_ao_range_V / 2.0 ** dac_bits, ao_top=2 ** (dac_bits - 1) - 1,
-                    ai_lsb_V=2 * e.board_ai_range_V / 2.0 ** adc_bits, ai_top=2 ** (adc_bits - 1) - 1,
-                    counts_per_rad=cpr / (2 * np.pi), rad_per_count=2.0 * np.pi / cpr)
+    chain = base.with_resolution(spec, dac_bits, adc_bits, cpr)
     bc = BatchChain(chain, nsim, _Normals(rngs, col["noise_factor"]), sensor_gain_factor=col["sensor_gain_factor"])
 
     lin = linear_design(spec, task.controller)

@@ -51,7 +51,7 @@ import numpy as np
 from ballbeam.twin.batch_loop import asymmetric_friction
 from ballbeam.twin.montecarlo import Perturbation
 
-__all__ = ["FAMILIES", "FAMILY_DOCS", "PARAMETERS", "nominal", "draw_sim", "sim_seed", "asymmetric_friction",
+__all__ = ["draw_resolution", "FAMILIES", "FAMILY_DOCS", "PARAMETERS", "nominal", "draw_sim", "sim_seed", "asymmetric_friction",
            "family_note", "DELAY_STEP_S"]
 
 #: Family names; a family's code (in the seed key) is its position here: do not reorder.
@@ -77,6 +77,18 @@ MAX_DELAY_STEPS = 5
 #: the delay family's unit (s): whole milliseconds, whatever the control period
 DELAY_STEP_S = 1e-3
 ENCODER_HALVINGS = 6
+DAC_MIN_BITS = 8
+ADC_MIN_BITS = 10
+
+
+def draw_resolution(rng, dac_bits: int, adc_bits: int, counts_per_rev: int) -> tuple[int, int, int]:
+    """The quantisation family's draw from ``rng``, in this order: DAC bits uniform in
+    DAC_MIN_BITS..``dac_bits``, ADC bits in ADC_MIN_BITS..``adc_bits`` (a spec already coarser keeps
+    its own), the encoder's counts over 2^k, k uniform in 0..ENCODER_HALVINGS. The studies and the
+    Gymnasium randomisation both draw it."""
+    return (int(rng.integers(min(DAC_MIN_BITS, dac_bits), dac_bits + 1)),
+            int(rng.integers(min(ADC_MIN_BITS, adc_bits), adc_bits + 1)),
+            int(counts_per_rev) >> int(rng.integers(ENCODER_HALVINGS + 1)))
 
 
 def nominal(spec) -> dict[str, float]:
@@ -138,9 +150,8 @@ def draw_sim(spec, family: str, seed: int, sim: int,
     if family == "delay" or every:
         p["delay_s"] = int(rng.integers(MAX_DELAY_STEPS + 1)) * DELAY_STEP_S
     if family == "quantisation" or every:
-        p["dac_bits"] = int(rng.integers(8, p["dac_bits"] + 1))
-        p["adc_bits"] = int(rng.integers(10, p["adc_bits"] + 1))
-        p["encoder_counts_per_rev"] = int(p["encoder_counts_per_rev"]) >> int(rng.integers(ENCODER_HALVINGS + 1))
+        p["dac_bits"], p["adc_bits"], p["encoder_counts_per_rev"] = draw_resolution(
+            rng, int(p["dac_bits"]), int(p["adc_bits"]), int(p["encoder_counts_per_rev"]))
     if family == "friction" or every:
         mf = spec.motor_friction
         p["coulomb_pos_N_m"] = float(mf.coulomb_positive_N_m) * float(rng.uniform(0.5, 1.5))
