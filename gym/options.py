@@ -43,7 +43,9 @@ class Randomisation:
     ``quantisation`` is the robustness issue's family of that name: each episode a DAC of 8 to
     the spec's bits, an ADC of 10 to the spec's, an encoder of the spec's counts per revolution
     over ``2^k``, ``k`` in 0..6 (each uniform), the calibration following the coarser resolution.
-    The ``noise`` family's 1x, 3x or 10x is ``noise``'s continuous scale here.
+    ``noise_levels`` is the ``noise`` family: each episode one of these scales of the spec's noise
+    levels, equally likely (``twin.robustness.families.NOISE_LEVELS``, (1, 3, 10), for the family's
+    draw), in place of ``noise``'s continuous scale (give one or the other).
 
     ``delay_s = (lo, hi)`` is the computation delay between a sample and the output computed
     from it (the robustness issue's ``delay`` family: 0 to 5 ms): each episode draws it
@@ -62,6 +64,10 @@ class Randomisation:
     coulomb_spread: float = 0.0
     sensor_gain: float = 0.0
     quantisation: bool = False
+    noise_levels: tuple[float, ...] = ()
+
+    def __post_init__(self):
+        object.__setattr__(self, "noise_levels", tuple(self.noise_levels))    # a list from gym.make's dict too
 
     @property
     def physical(self) -> bool:
@@ -70,7 +76,8 @@ class Randomisation:
 
     @property
     def active(self) -> bool:
-        return self.physical or self.noise != 0.0 or self.delayed or self.sensor_gain != 0.0 or self.quantisation
+        return (self.physical or self.noise != 0.0 or self.delayed or self.sensor_gain != 0.0 or self.quantisation
+                or bool(self.noise_levels))
 
     @property
     def delayed(self) -> bool:
@@ -174,8 +181,13 @@ class EnvOptions:
         s = self.randomisation.coulomb_spread
         if not (isinstance(s, (int, float)) and math.isfinite(s) and 0.0 <= s < 1.0):
             raise ValueError(f"randomisation.coulomb_spread={s}: a half-width in [0, 1) (levels stay positive)")
+        lv = self.randomisation.noise_levels
+        if not all(isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in lv):
+            raise ValueError(f"randomisation.noise_levels={lv!r}: positive scales of the spec's noise, e.g. (1, 3, 10)")
+        if lv and self.randomisation.noise:
+            raise ValueError("randomisation: give noise (a continuous scale) or noise_levels (the noise family), not both")
         for f in fields(Randomisation):
-            if f.name in ("delay_s", "coulomb_spread", "quantisation"):
+            if f.name in ("delay_s", "coulomb_spread", "quantisation", "noise_levels"):
                 continue
             v = getattr(self.randomisation, f.name)
             if not (math.isfinite(v) and 0.0 <= v < 1.0 / 3.0):

@@ -198,3 +198,49 @@ def test_the_new_draws_leave_the_earlier_options_episodes_as_they_were():
         assert all(a.factors[k] == b.factors[k] for k in keep)
         assert a.factors["coulomb_pos"] == a.factors["coulomb_neg"] != b.factors["coulomb_pos"]
         assert a.sensor_gain == 1.0 != b.sensor_gain and a.resolution is None and b.resolution is not None
+
+
+def test_noise_levels_draw_the_noise_family_in_single_and_vector_envs():
+    """noise_levels=(1, 3, 10): each episode's noise is one of the family's scales, drawn after every
+    other choice (the rest of the episode is that of the options without it), and the vector env's
+    sub-envs are the single envs of the same seeds, bit for bit; noise and noise_levels together are
+    one ValueError."""
+    from ballbeam.gym.episode import draw_episode
+    from ballbeam.gym.options import EnvOptions, Randomisation
+    from ballbeam.twin.robustness.families import NOISE_LEVELS
+
+    base = dict(ball_mass=0.1, delay_s=(0.0, 0.003))
+    old = EnvOptions(randomisation=Randomisation(**base)).for_travel(0.35)
+    new = EnvOptions(randomisation=Randomisation(**base, noise_levels=NOISE_LEVELS)).for_travel(0.35)
+    scales = []
+    for seed in range(30):
+        a = draw_episode(np.random.default_rng(seed), old, 0.001, (12, 14, 400000))
+        b = draw_episode(np.random.default_rng(seed), new, 0.001, (12, 14, 400000))
+        assert (a.target_m, a.x0_m, a.factors, a.chain_seed, a.delay_steps) == \
+            (b.target_m, b.x0_m, b.factors, b.chain_seed, b.delay_steps)
+        assert a.noise_scale == 1.0
+        scales.append(b.noise_scale)
+    assert set(scales) == set(NOISE_LEVELS)
+
+    n, kw = 3, dict(duration_s=0.2, randomisation={"noise_levels": [1, 3, 10]})
+    venv = gym.make_vec(bg.ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **kw)
+    singles = [gym.make(bg.ENV_ID, **kw) for _ in range(n)]
+    vo, _ = venv.reset(seed=11)
+    so = [e.reset(seed=11 + i)[0] for i, e in enumerate(singles)]
+    acts = np.random.default_rng(0).uniform(-3, 3, size=(15, n, 1))
+    for k in range(15):
+        assert np.array_equal(vo, np.array(so)), k
+        vo, *_ = venv.step(acts[k])
+        so = [e.step(acts[k, i])[0] for i, e in enumerate(singles)]
+    for e in singles:     # the drawn scale is the chain's: its noise levels are the spec's times it
+        tw, sc = e.unwrapped.twin, e.unwrapped.episode.noise_scale
+        assert sc in NOISE_LEVELS
+        assert tw._cal.position_noise_V == pytest.approx(tw.constants.position_noise_V * sc, rel=1e-12)
+        assert tw._cal.input_noise_V == pytest.approx(tw.constants.input_noise_V * sc, rel=1e-12)
+    venv.close()
+    for e in singles:
+        e.close()
+    with pytest.raises(ValueError, match="not both"):
+        gym.make(bg.ENV_ID, randomisation={"noise": 0.2, "noise_levels": (1, 3)})
+    with pytest.raises(ValueError, match="noise_levels"):
+        gym.make(bg.ENV_ID, randomisation={"noise_levels": (1, -3)})
