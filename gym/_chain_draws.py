@@ -1,7 +1,8 @@
 """The chain side of the randomisation: a sub-env's sensor gain and its converters' and encoder's resolution.
 
 As a robustness study's chunk builds its chain (``twin/robustness/chunk.py``, the families
-``parameters`` and ``quantisation``): coarser converters and encoder change the
+``parameters`` and ``quantisation``): coarser converters and encoder
+(:meth:`~ballbeam.models.chain.ChainConstants.with_resolution`) change the
 :class:`~ballbeam.models.chain.ChainConstants` of the chain *and* of the calibration (the
 controller's side is calibrated for the coarser resolution), while a sensor gain off its
 nominal is the plant's sensor only (the calibration keeps the nominal gain, as
@@ -14,19 +15,13 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-__all__ = ["nominal_resolution", "with_resolution", "with_sensor_gain"]
+__all__ = ["nominal_resolution", "with_sensor_gain"]
 
 
 def nominal_resolution(spec) -> tuple[int, int, int]:
     """(DAC bits, ADC bits, encoder counts per revolution) of the spec."""
     e = spec.electronics
     return int(e.board_ao_bits), int(e.board_ai_bits), int(spec.counts_per_rev)
-
-
-def with_resolution(c, spec, dac_bits, adc_bits, counts_per_rev):
-    """The constants ``c`` with the converters' bits and the encoder's counts per revolution given
-    (ints, or arrays of them): :meth:`~ballbeam.models.chain.ChainConstants.with_resolution`."""
-    return c.with_resolution(spec, dac_bits, adc_bits, counts_per_rev)
 
 
 def with_sensor_gain(c, factor: float):

@@ -24,7 +24,7 @@ import numpy as np
 from ballbeam.twin.batch_loop import DelayLine
 from ballbeam.twin.batch_loop import cores as _cores
 
-from ._chain_draws import nominal_resolution, with_resolution, with_sensor_gain
+from ._chain_draws import nominal_resolution, with_sensor_gain
 from ._layout import MODEL_FIELDS, Layout, ModelDraws
 from .episode import Episode
 
@@ -131,7 +131,7 @@ class ScalarTwin:
         c = self.constants if ep.noise_scale == 1.0 else \
             ChainConstants.from_spec(noise_spec(self.spec, ep.noise_scale), self.dt_s, self.chain)
         if ep.resolution is not None:
-            c = with_resolution(c, self.spec, *ep.resolution)
+            c = c.with_resolution(self.spec, *ep.resolution)
         self._cal = c                             # the calibration: the nominal sensor gain
         self.rig = ChainedPlant(self.spec, self.plant, self.dt_s, seed=ep.chain_seed, noise_samples=n_samples,
                                 constants=with_sensor_gain(c, ep.sensor_gain))
@@ -261,7 +261,7 @@ class BatchTwin:
         if not self._coarse:
             return c
         r = self.resolution[ids]
-        return with_resolution(c, self.spec, r[:, 0], r[:, 1], r[:, 2])
+        return c.with_resolution(self.spec, r[:, 0], r[:, 1], r[:, 2])
 
     def _chain(self, ids: np.ndarray):
         from ballbeam.models.chain import BatchChain

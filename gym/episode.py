@@ -96,7 +96,9 @@ def draw_episode(rng: np.random.Generator, o: EnvOptions, physics_step_s: float 
             raise ValueError("randomisation.quantisation needs the spec's resolution")
         res = draw_resolution(rng, *resolution)
     if r.noise_levels:       # the noise family: one of the levels, equally likely (as families.draw_sim draws it)
-        noise_scale = float(r.noise_levels[int(rng.integers(len(r.noise_levels)))])
+        from ballbeam.twin.robustness.families import draw_noise_level
+
+        noise_scale = draw_noise_level(rng, r.noise_levels)
     return Episode(target, x0, factors, noise_scale, seed, delay, gain, res)
 
 

@@ -51,7 +51,7 @@ import numpy as np
 from ballbeam.twin.batch_loop import asymmetric_friction
 from ballbeam.twin.montecarlo import Perturbation
 
-__all__ = ["draw_resolution", "FAMILIES", "FAMILY_DOCS", "PARAMETERS", "nominal", "draw_sim", "sim_seed", "asymmetric_friction",
+__all__ = ["draw_resolution", "draw_noise_level", "FAMILIES", "FAMILY_DOCS", "PARAMETERS", "nominal", "draw_sim", "sim_seed", "asymmetric_friction",
            "family_note", "DELAY_STEP_S"]
 
 #: Family names; a family's code (in the seed key) is its position here: do not reorder.
@@ -79,6 +79,12 @@ DELAY_STEP_S = 1e-3
 ENCODER_HALVINGS = 6
 DAC_MIN_BITS = 8
 ADC_MIN_BITS = 10
+
+
+def draw_noise_level(rng, levels=NOISE_LEVELS) -> float:
+    """The noise family's draw from ``rng``: one of ``levels``, equally likely. The studies and the
+    Gymnasium randomisation (``noise_levels``) both draw it."""
+    return float(levels[int(rng.integers(len(levels)))])
 
 
 def draw_resolution(rng, dac_bits: int, adc_bits: int, counts_per_rev: int) -> tuple[int, int, int]:
@@ -146,7 +152,7 @@ def draw_sim(spec, family: str, seed: int, sim: int,
         p["coulomb_neg_N_m"] *= f
         p["sensor_gain_factor"] = _gauss(rng, q.sensor_gain)
     if family == "noise" or every:
-        p["noise_factor"] = float(NOISE_LEVELS[int(rng.integers(len(NOISE_LEVELS)))])
+        p["noise_factor"] = draw_noise_level(rng)
     if family == "delay" or every:
         p["delay_s"] = int(rng.integers(MAX_DELAY_STEPS + 1)) * DELAY_STEP_S
     if family == "quantisation" or every:
