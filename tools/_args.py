@@ -48,7 +48,7 @@ def add_spec_arg(p: argparse.ArgumentParser) -> None:
 
 def parse_numbers(text: str | None, what: str, *, complex_ok: bool = False):
     """'1,2,3' -> (1.0, 2.0, 3.0); None -> None. Complex entries like -1+2j when allowed."""
-    from ballbeam.tools.cli import UserError
+    from ._errors import UserError
 
     if text is None:
         return None

@@ -104,7 +104,7 @@ def require_supported(args) -> None:
         return
     from ballbeam.models.spec import load_spec
 
-    from .cli import UserError
+    from ._errors import UserError
 
     spec = load_spec(spec_arg)
     if spec.layout != "direct":

@@ -36,7 +36,7 @@ MAX_SEED = 2**32 - 1
 
 
 def _err(msg: str):
-    from .cli import UserError
+    from ._errors import UserError
     return UserError(msg)
 
 

@@ -16,6 +16,8 @@ import argparse
 import importlib
 import sys
 
+from ._errors import UserError
+
 __all__ = ["main", "UserError", "COMMANDS"]
 
 #: subcommand name -> module (in ballbeam.tools)
@@ -34,10 +36,6 @@ COMMANDS: dict[str, str] = {
     "overlay": "cmd_overlay",
     "regenerate-models": "cmd_regenerate",
 }
-
-
-class UserError(Exception):
-    """Bad input from the user: printed as one line, exit code 2."""
 
 
 def _user_error_types() -> tuple[type[BaseException], ...]:
