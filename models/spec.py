@@ -36,9 +36,23 @@ class SpecError(ValueError):
     """A rig spec file is malformed: the message names the file and the field."""
 
 
-def _f(unit: str, check: str = "positive") -> Any:
-    """A spec field of a unit and a constraint (positive, nonnegative, sign, count, channel)."""
-    return field(metadata={"unit": unit, "check": check})
+def _f(unit: str, check: str = "positive", *, lo: float | None = None, hi: float | None = None,
+       why: str = "") -> Any:
+    """A spec field of a unit and a constraint (positive, nonnegative, sign, count, channel), and a
+    range of its own (``lo``..``hi``, with the reason ``why``) where the general one
+    (:data:`MAGNITUDE_RANGE`, :data:`COUNT_MAX`) is not enough."""
+    return field(metadata={"unit": unit, "check": check, "lo": lo, "hi": hi, "why": why})
+
+
+#: the magnitude of every non-zero number of a spec, in its SI unit: the shipped specs span 1e-7 (a
+#: noise power) to 1024 (encoder lines), and beyond 1e-12..1e6 a number is a unit slip or a typo (a
+#: product of two such numbers stays far from float64's limits)
+MAGNITUDE_RANGE = (1e-12, 1e6)
+#: the largest whole-number field (encoder lines; counts and channels have tighter ranges of their own)
+COUNT_MAX = 1_000_000
+#: at most this many keys in one section of a spec file (a section has at most 20 fields; the
+#: refusal of a file of a million keys comes before they are looked at one by one)
+MAX_KEYS = 256
 
 
 @dataclass(frozen=True)
@@ -82,7 +96,8 @@ class Structure:
 
 @dataclass(frozen=True)
 class Motor:
-    gear_ratio: float = _f("1")
+    gear_ratio: float = _f("1", lo=0.01, hi=1e4, why="bench gearboxes are 1:1 to a few 1000:1; below 0.01 the "
+                           "encoder's counts per output revolution round to nothing")
     torque_constant_N_m_per_A: float = _f("N m/A")
     back_emf_V_s_per_rad: float = _f("V s/rad")
     resistance_ohm: float = _f("ohm")
@@ -93,7 +108,7 @@ class Motor:
     peak_current_A: float = _f("A")
     max_speed_rad_s: float = _f("rad/s")
     encoder_lines: int = _f("1", "count")
-    encoder_decoding: int = _f("1", "count")
+    encoder_decoding: int = _f("1", "count", hi=4, why="quadrature decoding is x1, x2 or x4")
 
 
 @dataclass(frozen=True)
@@ -106,8 +121,8 @@ class MotorFriction:
 
 @dataclass(frozen=True)
 class Electronics:
-    board_ao_bits: int = _f("1", "count")
-    board_ai_bits: int = _f("1", "count")
+    board_ao_bits: int = _f("1", "count", hi=32, why="converters have 8 to 24 bits; 2**bits stays an exact float")
+    board_ai_bits: int = _f("1", "count", hi=32, why="converters have 8 to 24 bits; 2**bits stays an exact float")
     board_ao_range_V: float = _f("V")
     board_ai_range_V: float = _f("V")
     board_command_limit_V: float = _f("V")
@@ -143,10 +158,13 @@ class Noise:
     thesis_angle_power: float = _f("1", "nonnegative")
 
 
+_RATE_WHY = "1 Hz to 100 kHz: the rig runs at 1 kHz; a Python step does not fit a shorter period"
+
+
 @dataclass(frozen=True)
 class Sampling:
-    control_rate_Hz: float = _f("Hz")
-    thesis_simulation_rate_Hz: float = _f("Hz")
+    control_rate_Hz: float = _f("Hz", lo=1.0, hi=1e5, why=_RATE_WHY)
+    thesis_simulation_rate_Hz: float = _f("Hz", lo=1.0, hi=1e5, why=_RATE_WHY)
 
 
 @dataclass(frozen=True)
@@ -307,18 +325,18 @@ def data_path(name: str) -> Path:
 
 
 def _read_toml(path: Path) -> dict:
+    from .files import InputFileError, read_text
+
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SpecError(f"{path}: spec file not found") from None
-    except OSError as exc:
-        raise SpecError(f"{path}: cannot read spec file ({exc.strerror})") from None
-    except UnicodeDecodeError as exc:
-        raise SpecError(f"{path}: not UTF-8 text (byte {exc.start}): a spec is a TOML file") from None
+        text = read_text(path, "spec")    # a regular file of at most 1 MiB (models/files.py)
+    except InputFileError as exc:
+        raise SpecError(str(exc)) from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(f"{path}: not valid TOML ({exc})") from None
+    except RecursionError:
+        raise SpecError(f"{path}: not valid TOML (arrays or tables nested too deep)") from None
 
 
 def _entry(where: str, dotted: str, raw: Any, unit: str) -> tuple[Any, str]:
@@ -335,11 +353,19 @@ def _entry(where: str, dotted: str, raw: Any, unit: str) -> tuple[Any, str]:
     return raw, source
 
 
-def _check(where: str, dotted: str, v: Any, check: str) -> float | int:
+def _check(where: str, dotted: str, v: Any, meta: Mapping[str, Any]) -> float | int:
+    """The value of one field, checked: a number (a whole one for counts, channels and signs; an
+    integer no larger than 2**53 before it is converted), finite, of the field's constraint, and
+    within its range (its own, else :data:`MAGNITUDE_RANGE`)."""
+    check = meta["check"]
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise SpecError(f"{where}: field {dotted}: expected a number, got {type(v).__name__} {v!r}")
+        raise SpecError(f"{where}: field {dotted}: expected a number, got {type(v).__name__} {_short(v)}")
+    if isinstance(v, int) and abs(v) > 2**53:     # before float(): 10**400 would overflow
+        raise SpecError(f"{where}: field {dotted}: {_short(v)} is beyond 2**53, float64's whole numbers "
+                        f"(and any rig's: {MAGNITUDE_RANGE[1]:g} at most)")
     if not math.isfinite(v):
         raise SpecError(f"{where}: field {dotted}: must be finite, got {v!r}")
+    lo, hi, why = meta.get("lo"), meta.get("hi"), meta.get("why") or ""
     if check in ("count", "channel", "sign"):
         if float(v) != int(v):
             raise SpecError(f"{where}: field {dotted}: must be a whole number, got {v!r}")
@@ -348,19 +374,42 @@ def _check(where: str, dotted: str, v: Any, check: str) -> float | int:
             raise SpecError(f"{where}: field {dotted}: must be -1 or +1, got {v}")
         if check in ("count", "channel") and v < 1:
             raise SpecError(f"{where}: field {dotted}: must be at least 1, got {v}")
+        if hi is None:
+            hi, why = ((256, "terminal boards have a few dozen channels at most") if check == "channel" else
+                       (COUNT_MAX, "encoders have at most ~10^5 lines"))
+        if check != "sign" and v > hi:
+            raise SpecError(f"{where}: field {dotted}: must be at most {hi:g}, got {v} ({why})")
         return v
     v = float(v)
     if check == "positive" and not v > 0:
         raise SpecError(f"{where}: field {dotted}: must be positive, got {v!r}")
     if check == "nonnegative" and v < 0:
         raise SpecError(f"{where}: field {dotted}: must not be negative, got {v!r}")
+    if lo is None and hi is None:
+        lo, hi = MAGNITUDE_RANGE
+        why = ("a bench rig's numbers lie within 1e-12 to 1e6 of their SI unit; beyond that it is a unit slip "
+               "or a typo")
+    if v != 0 and lo is not None and abs(v) < lo:
+        raise SpecError(f"{where}: field {dotted}: must be 0 or at least {lo:g}, got {v!r} ({why})"
+                        if check == "nonnegative" else f"{where}: field {dotted}: must be at least {lo:g}, got {v!r} ({why})")
+    if hi is not None and abs(v) > hi:
+        raise SpecError(f"{where}: field {dotted}: must be at most {hi:g}, got {v!r} ({why})")
     return v
+
+
+def _short(v: Any) -> str:
+    """``repr(v)``, cut to 40 characters (a 400-digit integer is not echoed whole)."""
+    r = repr(v) if not isinstance(v, int) or abs(v) < 10**30 else f"an integer of {len(str(abs(v)))} digits"
+    return r if len(r) <= 40 else r[:37] + "..."
 
 
 def _section(cls: type, sname: str, table: Any, where: str, sources: dict[str, str]):
     if not isinstance(table, dict):
         raise SpecError(f"{where}: missing section [{sname}]")
     names = {f.name: f for f in fields(cls)}
+    if len(table) > MAX_KEYS:
+        raise SpecError(f"{where}: section [{sname}] has {len(table)} keys; a section has at most {len(names)} "
+                        f"fields (and a spec file at most {MAX_KEYS} keys a section)")
     for key in table:
         if key not in names:
             raise SpecError(f"{where}: unknown field {sname}.{key}")
@@ -370,7 +419,7 @@ def _section(cls: type, sname: str, table: Any, where: str, sources: dict[str, s
         if name not in table:
             raise SpecError(f"{where}: missing field {dotted}")
         v, src = _entry(where, dotted, table[name], f.metadata["unit"])
-        kwargs[name] = _check(where, dotted, v, f.metadata["check"])
+        kwargs[name] = _check(where, dotted, v, f.metadata)
         if src:
             sources[dotted] = src
     return cls(**kwargs)
@@ -407,6 +456,9 @@ def _check_consistency(spec: RigSpec, where: str) -> None:
         raise SpecError(f"{where}: field limits.ball_travel_m: beyond the beam's half length")
     if spec.limits.beam_angle_rad >= math.pi / 2:
         raise SpecError(f"{where}: field limits.beam_angle_rad: must be below pi/2")
+    if spec.counts_per_rev < 1:
+        raise SpecError(f"{where}: field motor.gear_ratio: encoder lines x decoding x gear ratio must give at least "
+                        f"one count a revolution, got {spec.counts_per_rev}")
     if spec.electronics.board_command_limit_V > spec.electronics.board_ao_range_V:
         raise SpecError(f"{where}: field electronics.board_command_limit_V: beyond the board's output range")
 
