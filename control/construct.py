@@ -124,10 +124,10 @@ def register_design_file(structure: str, loader: "Callable | str") -> None:
 def _design_file_loader(path: str):
     """The registered loader for the design file at ``path``, or None (a linear design, or unreadable:
     the linear loader then says what is wrong)."""
-    import json
+    from ballbeam.models.files import read_json
 
     try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
+        data = read_json(path, "design")     # a regular file, at most 1 MiB, nested at most 32 deep
     except (OSError, ValueError):
         return None
     structure = data.get("structure") if isinstance(data, dict) else None
@@ -221,9 +221,9 @@ def _require_lever_controller(name: str, spec) -> None:
     if name in LEVER_STRUCTURES or name.partition(":")[0] in LEVER_PREFIXES and ":" in name:
         return
     if Path(name).suffix == ".json" or Path(name).exists():
-        import json
+        from ballbeam.models.files import read_json
         try:
-            data = json.loads(Path(name).read_text(encoding="utf-8"))
+            data = read_json(name, "design")
         except (OSError, ValueError):
             data = None
         if isinstance(data, dict) and data.get("structure") == LEVER_DESIGN_FILE:

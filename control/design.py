@@ -19,8 +19,31 @@ import numpy as np
 __all__ = [
     "acker", "place", "lqr", "integral_augment", "observer_place", "observer_lqe",
     "partition", "reduced_observer_place", "reduced_observer_lqe", "discretize",
-    "closed_loop_poles", "full_observer_matrices", "reduced_observer_matrices",
+    "closed_loop_poles", "full_observer_matrices", "reduced_observer_matrices", "check_poles", "MAX_POLE_RAD_S",
+    "POLE_WHY",
 ]
+
+#: the fastest pole (controller or observer) a design may ask for: the 1 kHz loop realises poles up to
+#: about pi/dt = 3.1e3 rad/s and the presets' fastest is 240 rad/s; beyond 1e6 rad/s a pole is a typo,
+#: and its gains (the pole's power, up to the 5th) overflow the estimates to NaN
+MAX_POLE_RAD_S = 1e6
+POLE_WHY = "the 1 kHz loop realises poles up to ~3e3 rad/s; the presets' fastest is 240"
+
+
+def check_poles(poles, what: str) -> np.ndarray:
+    """``poles`` as a complex array, each finite with magnitude at most :data:`MAX_POLE_RAD_S`;
+    ValueError (one line) otherwise."""
+    arr = np.asarray(poles, dtype=complex).ravel()
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{what}: poles must be finite, got {_show(arr)}")
+    big = np.abs(arr) > MAX_POLE_RAD_S
+    if np.any(big):
+        raise ValueError(f"{what}: pole {_show(arr[big][:1])} is beyond {MAX_POLE_RAD_S:g} rad/s ({POLE_WHY})")
+    return arr
+
+
+def _show(arr) -> str:
+    return ", ".join(f"{complex(v).real:g}" if complex(v).imag == 0 else f"{complex(v):g}" for v in arr[:6])
 
 
 def _a(M) -> np.ndarray:
@@ -34,12 +57,12 @@ def acker(A, B, poles) -> np.ndarray:
     -------
     K : (1, n) ndarray with eig(A - B K) = poles.
     """
-    return np.asarray(ct.acker(_a(A), _a(B), np.asarray(poles)), dtype=float).reshape(1, -1)
+    return np.asarray(ct.acker(_a(A), _a(B), check_poles(poles, "acker")), dtype=float).reshape(1, -1)
 
 
 def place(A, B, poles) -> np.ndarray:
     """State feedback gain by robust pole placement (python-control ``place``)."""
-    return np.asarray(ct.place(_a(A), _a(B), np.asarray(poles)), dtype=float)
+    return np.asarray(ct.place(_a(A), _a(B), check_poles(poles, "place")), dtype=float)
 
 
 def lqr(A, B, Q, R) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -231,20 +231,26 @@ def load_excitation(text: str, n: int, dt_s: float, seed: int | None = 0) -> np.
     ValueError
         A one-line reason: an unreadable file, an unknown form, a bad value.
     """
+    import io
     from pathlib import Path
+
+    from ballbeam.models.files import InputFileError, read_bytes
 
     p = Path(text)
     if p.exists():
         try:
+            raw = read_bytes(p, "excitation")    # a regular file, at most 256 MiB (models/files.py)
+        except InputFileError as exc:
+            raise ValueError(str(exc)) from None
+        try:
             if p.suffix == ".npy":
-                return np.load(p).astype(float).ravel()
-            with open(p, encoding="utf-8") as fh:
-                first = fh.readline()
+                return np.load(io.BytesIO(raw), allow_pickle=False).astype(float).ravel()
+            first = raw.split(b"\n", 1)[0].decode("utf-8")
             if any(c.isalpha() for c in first.replace("e-", "").replace("e+", "")):
                 from ballbeam.models.runlog import read_log
                 _, d = read_log(p, require=("e",))
                 return d["e"]
-            return np.loadtxt(p, delimiter=",", ndmin=1).astype(float).ravel()
+            return np.loadtxt(io.StringIO(raw.decode("utf-8")), delimiter=",", ndmin=1).astype(float).ravel()
         except (ValueError, OSError) as exc:
             raise ValueError(f"{p}: cannot read the excitation ({exc})") from None
     try:

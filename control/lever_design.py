@@ -10,7 +10,6 @@ it is (gains, closed-loop poles, controllability); ``--save`` writes the request
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -96,10 +95,12 @@ def build_from_file(path, spec, dt_s, options, deadzone):
     """``--controller FILE`` for a lever-arm design file (control.construct's loader for ``lever_lqr``)."""
     from .presets import DesignError
 
+    from ballbeam.models.files import InputFileError, read_json
+
     try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise DesignError(f"{path}: cannot read the design file ({exc})") from None
+        data = read_json(path, "design")
+    except InputFileError as exc:
+        raise DesignError(str(exc)) from None
     req = LeverDesignRequest.from_json(data, str(path))
     if spec.layout != "lever_arm":
         raise DesignError(f"{path} is a lever-arm design (layout = \"lever_arm\", e.g. --spec bb01); "

@@ -72,6 +72,24 @@ def import_osqp():
     return osqp
 
 
+#: the longest horizon: the QP has 5 N + 6 variables and 7 N + 4 rows, and OSQP's time per solve
+#: grows with N; the default 15 (0.3 s ahead at 50 Hz) solves in well under a millisecond, 1000
+#: (20 s ahead, longer than the ball's whole settling) is the most any look-ahead of this rig can use
+MAX_HORIZON = 1000
+HORIZON_WHY = "N MPC periods of look-ahead; 1000 at 50 Hz is 20 s, past any settling of the ball"
+#: OSQP's iteration cap is a C integer; beyond 1e5 iterations a solve takes longer than any MPC period
+MAX_ITER = 100_000
+MAX_ITER_WHY = "OSQP's cap per solve; 1e5 iterations take longer than any MPC period"
+#: the fastest MPC: the control loop's own top rate (tools/_validate.MAX_RATE_HZ)
+MAX_RATE_HZ = 1e5
+#: weights beyond this are a typo (the presets' are below 100)
+MAX_WEIGHT = 1e6
+
+
+def _real(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0
+
+
 @dataclass(frozen=True)
 class MPCDesign:
     """An MPC design (``ballbeam design --structure mpc``).
@@ -115,10 +133,24 @@ class MPCDesign:
     structure = "mpc"
 
     def __post_init__(self):
-        if not (self.rate_Hz > 0 and math.isfinite(self.rate_Hz)):
-            raise ValueError(f"rate_Hz must be positive, got {self.rate_Hz!r}")
-        if not (isinstance(self.horizon, int) and self.horizon >= 1):
-            raise ValueError(f"horizon must be a positive integer, got {self.horizon!r}")
+        if not (_real(self.rate_Hz) and 0 < self.rate_Hz <= MAX_RATE_HZ):
+            raise ValueError(f"rate_Hz must lie in (0, {MAX_RATE_HZ:g}] Hz, got {self.rate_Hz!r} (the MPC runs inside "
+                             f"the control loop, at most at its rate)")
+        if not (isinstance(self.horizon, int) and not isinstance(self.horizon, bool) and 1 <= self.horizon <= MAX_HORIZON):
+            raise ValueError(f"horizon must be a whole number of 1 to {MAX_HORIZON}, got {self.horizon!r} "
+                             f"({HORIZON_WHY})")
+        if not (isinstance(self.max_iter, int) and not isinstance(self.max_iter, bool)
+                and 1 <= self.max_iter <= MAX_ITER):
+            raise ValueError(f"max_iter must be a whole number of 1 to {MAX_ITER}, got {self.max_iter!r} ({MAX_ITER_WHY})")
+        for name, lo, hi in (("eps", 1e-12, 1.0), ("slack_quadratic", 0.0, 1e12), ("slack_linear", 0.0, 1e12)):
+            v = getattr(self, name)
+            if not (_real(v) and lo <= v <= hi):
+                raise ValueError(f"{name} must lie in [{lo:g}, {hi:g}], got {v!r}")
+        if any(not (_real(q) and q <= MAX_WEIGHT) for q in self.Q) or not (_real(self.R) and self.R <= MAX_WEIGHT):
+            raise ValueError(f"Q and R: weights at most {MAX_WEIGHT:g} (the presets' are below 100; beyond that the "
+                             f"QP is ill-conditioned), got Q {self.Q!r}, R {self.R!r}")
+        if self.time_limit_s is not None and not (_real(self.time_limit_s) and self.time_limit_s <= 1.0):
+            raise ValueError(f"time_limit_s must be at most 1 s (a solve per MPC period), got {self.time_limit_s!r}")
         if len(self.Q) != 4 or any(not (q >= 0 and math.isfinite(q)) for q in self.Q):
             raise ValueError(f"Q needs 4 nonnegative weights [x, x_dot, theta, theta_dot], got {self.Q!r}")
         if not (self.R > 0 and math.isfinite(self.R)):
@@ -312,7 +344,12 @@ class MPC:
         pb = self.problem
         d1, r, dist = self._pending
         self._pending = None
-        u, ok, z = pb.solve(d1, r, dist)
+        try:
+            u, ok, z = pb.solve(d1, r, dist)
+        except Exception as exc:  # noqa: BLE001 - OSQP's own errors, whatever their type: one line
+            from .runtime import ControllerError
+            raise ControllerError(f"the MPC's QP solver failed at solve {self.solves + 1} "
+                                  f"({type(exc).__name__}: {' '.join(str(exc).split())[:200]})") from None
         self.solves += 1
         if not ok:
             self.fallbacks += 1

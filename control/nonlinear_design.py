@@ -226,8 +226,10 @@ def save_design(d, path: str | Path) -> None:
 
 
 def _read_json(path: str | Path):
+    from ballbeam.models.files import read_json
+
     try:
-        return json.loads(Path(path).read_text(encoding="utf-8"))
+        return read_json(path, "design")
     except (OSError, ValueError):
         return None
 

@@ -9,7 +9,6 @@ except the design inputs the thesis states.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
@@ -150,8 +149,10 @@ def _poles(p, n: int, what: str) -> np.ndarray:
     arr = np.asarray(p, dtype=complex).ravel()
     if arr.size != n:
         raise DesignError(f"{what}: expected {n} poles, got {arr.size}")
-    if not np.all(np.isfinite(arr)):
-        raise DesignError(f"{what}: poles must be finite")
+    try:
+        dz.check_poles(arr, what)    # finite, at most 1e6 rad/s (control/design.py says why)
+    except ValueError as exc:
+        raise DesignError(str(exc)) from None
     if np.any(arr.real >= 0):
         raise DesignError(f"{what}: poles must have negative real parts, got {p}")
     # complex poles must come in conjugate pairs
@@ -234,6 +235,7 @@ def design(spec: RigSpec, ds: DesignSpec, name: str = "custom") -> Design:
                     op = ds.observer_scale * base[:n]
                 if op.size != nb:
                     raise DesignError(f"observer_scale needs {nb} feedback poles to scale")
+                op = _poles(op, nb, "observer (observer_scale x the feedback's)")
             else:
                 op = _poles(ds.observer_poles, nb, "observer")
             try:
@@ -333,13 +335,13 @@ def load_design_spec(path: str | Path) -> DesignSpec:
     DesignError
         For a missing file, bad JSON or unknown keys.
     """
+    from ballbeam.models.files import InputFileError, read_json
+
     p = Path(path)
     try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise DesignError(f"{p}: controller file not found") from None
-    except (OSError, json.JSONDecodeError) as exc:
-        raise DesignError(f"{p}: cannot read controller file ({exc})") from None
+        data = read_json(p, "design")     # a regular file, at most 1 MiB, nested at most 32 deep
+    except InputFileError as exc:
+        raise DesignError(str(exc).replace("design file not found", "controller file not found")) from None
     if not isinstance(data, dict):
         raise DesignError(f"{p}: expected a JSON object")
     try:

@@ -41,13 +41,18 @@ from .linear import PHYSICAL, ModelVariant, matrices
 from .presets import Design
 
 __all__ = [
-    "Controller", "MeasurementError", "StateFeedback", "FullObserver", "ReducedObserver",
+    "Controller", "MeasurementError", "ControllerError", "StateFeedback", "FullObserver", "ReducedObserver",
     "Cascade", "CascadeGains", "design_cascade", "make_controller",
 ]
 
 
 class MeasurementError(ValueError):
     """A non-finite measurement or reference reached a controller."""
+
+
+class ControllerError(RuntimeError):
+    """A controller that cannot go on (its solver raised): one line. ``rig run`` stops the board on it
+    (stop reason ``controller_error``), ``simulate`` ends with the line and exit 2."""
 
 
 class Controller(Protocol):

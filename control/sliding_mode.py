@@ -35,6 +35,7 @@ import numpy as np
 
 from ballbeam.models.spec import RigSpec
 
+from .design import MAX_POLE_RAD_S, POLE_WHY
 from .linear import PHYSICAL, matrices
 from .nonlinear_design import ObservedLaw, RateObserver, motor_limit_V
 
@@ -55,6 +56,12 @@ def sliding_surface(A, B, poles) -> np.ndarray:
     c = np.real(np.poly(p))
     PA = sum(ci * np.linalg.matrix_power(A, n - 1 - i) for i, ci in enumerate(c))
     return (np.linalg.solve(ctrb.T, e) @ PA).reshape(1, -1)
+
+
+#: the switching gain is volts at the motor: --voltage-limit's own bound (100 V; the rig's motor takes
+#: 24 V), beyond which the switching term only saturates the output
+MAX_ETA_V = 100.0
+ETA_WHY = "volts at the motor: the rig's motor takes 24 V, and --voltage-limit at most 100 V"
 
 
 @dataclass(frozen=True)
@@ -81,12 +88,17 @@ class SMCDesign:
         p = np.asarray(self.sliding_poles, dtype=complex)
         if p.size != 3 or np.any(~np.isfinite(p)) or np.any(p.real >= 0):
             raise ValueError(f"sliding_poles: 3 poles with negative real parts, got {self.sliding_poles!r}")
+        if np.any(np.abs(p) > MAX_POLE_RAD_S):
+            raise ValueError(f"sliding_poles: |p| at most {MAX_POLE_RAD_S:g} rad/s, got {self.sliding_poles!r} "
+                             f"({POLE_WHY})")
         if not np.allclose(np.sort_complex(p), np.sort_complex(p.conj())):
             raise ValueError("sliding_poles: complex poles must come in conjugate pairs")
-        if not (self.eta_V > 0 and math.isfinite(self.eta_V)):
-            raise ValueError(f"eta_V must be positive, got {self.eta_V!r}")
-        if not (self.layer_rate_rad_s > 0 and math.isfinite(self.layer_rate_rad_s)):
-            raise ValueError(f"layer_rate_rad_s must be positive, got {self.layer_rate_rad_s!r}")
+        if not (self.eta_V > 0 and math.isfinite(self.eta_V) and self.eta_V <= MAX_ETA_V):
+            raise ValueError(f"eta_V must lie in (0, {MAX_ETA_V:g}] V, got {self.eta_V!r} ({ETA_WHY})")
+        if not (self.layer_rate_rad_s > 0 and math.isfinite(self.layer_rate_rad_s)
+                and self.layer_rate_rad_s <= MAX_POLE_RAD_S):
+            raise ValueError(f"layer_rate_rad_s must lie in (0, {MAX_POLE_RAD_S:g}] rad/s, got "
+                             f"{self.layer_rate_rad_s!r} ({POLE_WHY})")
 
     @property
     def phi(self) -> float:

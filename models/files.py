@@ -51,6 +51,7 @@ MAX_JSON_DEPTH = 32
 
 _WHAT = {"spec": "spec file", "design": "design file", "meta": "log metadata", "log": "log file",
          "excitation": "excitation file"}
+_A = {"excitation": "an"}
 
 
 class InputFileError(ValueError):
@@ -100,16 +101,16 @@ def open_input(path: str | Path, kind: str) -> tuple[BinaryIO, int]:
     except FileNotFoundError:
         raise InputFileError(f"{path}: {what} not found") from None
     except IsADirectoryError:
-        raise InputFileError(f"{path}: is a folder, not a {what}") from None
+        raise InputFileError(f"{path}: is a folder, not {_A.get(kind, 'a')} {what}") from None
     except OSError as exc:
         raise InputFileError(f"{path}: cannot open the {what} ({exc.strerror})") from None
     try:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
-            raise InputFileError(f"{path}: is {_mode_name(st.st_mode)}, not a regular file: a {what} is read "
+            raise InputFileError(f"{path}: is {_mode_name(st.st_mode)}, not a regular file: {_A.get(kind, 'a')} {what} is read "
                                  f"from a file (or '-' for standard input)")
         if st.st_size > limit:
-            raise InputFileError(f"{path}: {_size(st.st_size)} is more than a {what} can need "
+            raise InputFileError(f"{path}: {_size(st.st_size)} is more than {_A.get(kind, 'a')} {what} can need "
                                  f"(at most {_size(limit)}; ballbeam.models.files.LIMITS says why)")
         if hasattr(os, "set_blocking"):
             os.set_blocking(fd, True)
@@ -131,7 +132,7 @@ def read_bytes(path: str | Path, kind: str) -> bytes:
         if fh is not sys.stdin.buffer:
             fh.close()
     if len(data) > limit:
-        raise InputFileError(f"{path}: more than a {_WHAT[kind]} can need (at most {_size(limit)})")
+        raise InputFileError(f"{path}: more than {_A.get(kind, 'a')} {_WHAT[kind]} can need (at most {_size(limit)})")
     return data
 
 
@@ -141,7 +142,7 @@ def read_text(path: str | Path, kind: str) -> str:
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise InputFileError(f"{path}: not UTF-8 text (byte {exc.start}): a {_WHAT[kind]} is text") from None
+        raise InputFileError(f"{path}: not UTF-8 text (byte {exc.start}): {_A.get(kind, 'a')} {_WHAT[kind]} is text") from None
 
 
 def read_json(path: str | Path, kind: str = "design"):

@@ -32,9 +32,11 @@ from __future__ import annotations
 
 import csv
 import datetime
+import io
 import json
 import math
 import os
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -43,7 +45,7 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 
 __all__ = ["LogError", "RunLogWriter", "read_log", "read_meta", "write_log", "meta_path", "atomic_write_text", "folder_problem",
-           "check_log_path", "REQUIRED", "MAGIC", "FORMAT"]
+           "check_log_path", "check_time_axis", "REQUIRED", "MAGIC", "FORMAT", "MIN_STEP_S", "MAX_STEP_S"]
 
 MAGIC = "# ballbeam run log v1"      #: first line of the earlier one-file format (still read)
 FORMAT = "ballbeam run log v2"       #: the sidecar's ``format`` value
@@ -108,6 +110,17 @@ def folder_problem(folder: str | Path) -> str | None:
         return f"{d} is not a folder"
     if not os.access(d, os.W_OK | os.X_OK):
         return f"folder {d} is not writable"
+    # access() says yes to root everywhere, /proc and read-only mounts included: try it (a temporary
+    # file, removed at once), so that a run is refused before it starts, not when its log is opened
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".ballbeam-probe-", dir=str(d))
+    except OSError as exc:
+        return f"files cannot be made in {d} ({exc.strerror or exc})"
+    os.close(fd)
+    try:
+        os.unlink(probe)
+    except OSError:
+        pass
     return None
 
 
@@ -153,21 +166,45 @@ class RunLogWriter:
     def open(self) -> None:
         """Check the paths, write the sidecar (``run_end`` null), then create the CSV and its header."""
         check_log_path(self.path, overwrite=self.overwrite)
+        made: list[Path] = []        # files this open created: removed again if it fails (a full disk)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             text = self._sidecar()
+            existed = self.meta_path.exists()
             if not self.overwrite:   # exclusive: never replace a file that appeared since the check
                 with open(self.meta_path, "x", encoding="utf-8"):
                     pass
+            if not existed:
+                made.append(self.meta_path)
             atomic_write_text(self.meta_path, text)
+            existed = self.path.exists()
             self._fh = open(self.path, "w" if self.overwrite else "x", encoding="utf-8", newline="")
+            if not existed:
+                made.append(self.path)
             self._fh.write(",".join(self.columns) + "\n")
             self._fh.flush()
         except FileExistsError as exc:
+            self._remove_partial(made)
             raise LogError(f"{exc.filename}: exists; give another --log or --overwrite to replace it") from None
         except (OSError, ValueError) as exc:
+            self._remove_partial(made)
             raise LogError(f"{self.path}: cannot write the log ({getattr(exc, 'strerror', None) or exc})") from None
         self._last_flush = time.monotonic()
+
+    def _remove_partial(self, made: list[Path]) -> None:
+        """Close the CSV and remove the files a failed :meth:`open` created (an empty sidecar, a CSV
+        without its header): a failed start leaves nothing behind."""
+        fh, self._fh = self._fh, None
+        if fh is not None:
+            try:
+                fh.close()
+            except OSError:
+                pass
+        for q in made:
+            try:
+                q.unlink()
+            except OSError:
+                pass
 
     def write_row(self, row: Sequence[float]) -> None:
         """Write one sample; flushes when ``flush_every_s`` has passed since the last flush."""
@@ -246,24 +283,75 @@ def write_log(path: str | Path, data: Mapping[str, np.ndarray], meta: Mapping | 
 
 def read_meta(path: str | Path) -> dict | None:
     """The sidecar of the log at ``path`` as a dict; None when there is none. LogError if broken."""
+    from .files import InputFileError, read_json
+
     mp = meta_path(path)
-    try:
-        text = mp.read_text(encoding="utf-8")
-    except FileNotFoundError:
+    if not mp.exists() and not mp.is_symlink():
         return None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise LogError(f"{mp}: cannot read the log's metadata ({exc})") from None
     try:
-        meta = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise LogError(f"{mp}: metadata is not valid JSON ({exc.msg}, line {exc.lineno})") from None
+        meta = read_json(mp, "meta")      # a regular file, at most 16 MiB, nested at most 32 deep
+    except InputFileError as exc:
+        msg = str(exc)
+        if "not valid JSON" in msg:
+            raise LogError(f"{mp}: metadata is {msg.split(': ', 1)[1]}") from None
+        raise LogError(f"{mp}: cannot read the log's metadata ({msg.split(': ', 1)[-1]})") from None
     if not isinstance(meta, dict):
         raise LogError(f"{mp}: metadata is not a JSON object")
     return meta
 
 
+#: the time axis a log may have (:func:`check_time_axis`): every step within the control periods the
+#: project runs at, 10 us (100 kHz) to 1 s (1 Hz), with a relative slack for the printed digits
+MIN_STEP_S, MAX_STEP_S = 1e-5, 1.0
+#: a log spans at most this: a run is at most an hour (tools/_validate.MAX_DURATION_S), plus one step
+MAX_SPAN_S = 3600.0 + MAX_STEP_S
+_STEP_SLACK = 1e-6
+#: bytes of text parsed at a time: the memory a read needs beyond its arrays is about this, whatever the log's size
+_BLOCK_BYTES = 8 << 20
+
+
+def check_time_axis(path, t: np.ndarray, meta: Mapping | None = None) -> None:
+    """LogError unless ``t`` is a log's time axis: finite, strictly increasing, every step within
+    :data:`MIN_STEP_S`..:data:`MAX_STEP_S` (the control periods the project runs at), at most
+    :data:`MAX_SPAN_S` long; and the metadata's ``dt_s``, where given, a period in that range within
+    1 % of the median step. Whatever is sized from the time axis afterwards (a video's frames, a
+    replay's samples, an identification's grid) is bounded by these."""
+    t = np.asarray(t, dtype=float)
+    if t.size and not np.all(np.isfinite(t)):
+        k = int(np.flatnonzero(~np.isfinite(t))[0])
+        raise LogError(f"{path}: row {k + 1}: time t = {t[k]!r} is not finite")
+    if t.size >= 2:
+        d = np.diff(t)
+        lo, hi = MIN_STEP_S * (1 - _STEP_SLACK), MAX_STEP_S * (1 + _STEP_SLACK)
+        bad = np.flatnonzero(~((d >= lo) & (d <= hi)))
+        if bad.size:
+            k = int(bad[0])
+            why = ("the time goes back" if d[k] < 0 else "the time repeats" if d[k] == 0 else
+                   f"a step of {d[k]:.3g} s")
+            raise LogError(f"{path}: rows {k + 1}-{k + 2} (t = {t[k]:.9g} s, {t[k + 1]:.9g} s): {why}; a log's "
+                           f"time steps lie within {MIN_STEP_S:g} s to {MAX_STEP_S:g} s (control rates of 1 Hz to 100 kHz)")
+        if t[-1] - t[0] > MAX_SPAN_S:
+            raise LogError(f"{path}: spans {t[-1] - t[0]:.6g} s; a run is at most an hour")
+        med = float(np.median(d))
+    else:
+        med = None
+    dt = (meta or {}).get("dt_s")
+    if dt is not None:
+        if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not math.isfinite(dt) \
+                or not (MIN_STEP_S * (1 - _STEP_SLACK) <= dt <= MAX_STEP_S * (1 + _STEP_SLACK)):
+            raise LogError(f"{path}: metadata dt_s = {dt!r}: a control period is {MIN_STEP_S:g} s to {MAX_STEP_S:g} s")
+        if med is not None and abs(dt - med) > 0.01 * med:
+            raise LogError(f"{path}: metadata dt_s = {dt:g} s, but the rows are {med:g} s apart")
+
+
 def read_log(path: str | Path, *, require: Sequence[str] = REQUIRED) -> tuple[dict, dict[str, np.ndarray]]:
     """Read a run log (this format, the earlier one-file format, or any CSV with the required columns).
+
+    The file is a regular file of at most 2 GiB (:mod:`ballbeam.models.files`); it is streamed:
+    the rows are counted, one float64 array a column is allocated, and the text is parsed
+    :data:`_BLOCK_BYTES` at a time into it, so a read needs the arrays and a few tens of MB
+    beyond them (a one-hour 1 kHz log of 13 columns: 370 MB). The time axis is then checked
+    (:func:`check_time_axis`).
 
     Returns
     -------
@@ -275,66 +363,219 @@ def read_log(path: str | Path, *, require: Sequence[str] = REQUIRED) -> tuple[di
     Raises
     ------
     LogError
-        For a missing file, no header, missing columns, non-numeric cells, no rows, or
-        metadata that is not one JSON object.
+        For a missing file, one that is not a regular file or is too large, no header, missing
+        columns, non-numeric cells, no rows, a time axis out of range, or metadata that is not
+        one JSON object.
     """
+    from .files import InputFileError, open_input
+
     p = Path(path)
-    if p.is_dir():
-        raise LogError(f"{p}: is a folder, not a log file")
     try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise LogError(f"{p}: log file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise LogError(f"{p}: cannot read log ({exc})") from None
+        fh, _ = open_input(p, "log")
+    except InputFileError as exc:
+        raise LogError(str(exc)) from None
+    try:
+        meta, header, lineno, rest = _read_head(p, fh, require)
+        side = read_meta(p) if str(p) != "-" else None
+        if side is not None:
+            meta = side
+        data = _read_body(p, fh, header, lineno, rest)
+    except UnicodeDecodeError as exc:
+        raise LogError(f"{p}: cannot read log (not UTF-8 text: {exc.reason})") from None
+    except OSError as exc:
+        raise LogError(f"{p}: cannot read log ({exc.strerror or exc})") from None
+    finally:
+        if fh is not sys.stdin.buffer:
+            fh.close()
+    if "t" in data:
+        check_time_axis(p, data["t"], meta)
+    return meta, data
+
+
+def _read_head(p: Path, fh, require) -> tuple[dict, list[str], int, bytes]:
+    """(meta of a ``# meta`` line, header, line number of the header, the bytes read past it)."""
     meta: dict = {}
-    lines = text.splitlines()
-    i = 0
-    while i < len(lines) and (lines[i].startswith("#") or not lines[i].strip()):
-        line = lines[i]
-        if line.startswith("# meta "):
-            try:
-                meta = json.loads(line[len("# meta "):])
-            except json.JSONDecodeError as exc:
-                raise LogError(f"{p}: line {i + 1}: metadata is not valid JSON ({exc.msg})") from None
-            if not isinstance(meta, dict):
-                raise LogError(f"{p}: line {i + 1}: metadata is not a JSON object")
-        i += 1
-    side = read_meta(p)
-    if side is not None:
-        meta = side
-    if i >= len(lines):
-        raise LogError(f"{p}: no header row (expected columns {', '.join(require)})")
-    header = [h.strip() for h in next(csv.reader([lines[i]]))]
-    missing = [c for c in require if c not in header]
-    if missing:
-        raise LogError(f"{p}: missing column(s) {', '.join(missing)}; found {', '.join(header)}")
-    body = lines[i + 1:]
-    # a run killed mid-write may leave a partial last line: drop it if it is short
-    if body and not text.endswith("\n") and len(body[-1].split(",")) != len(header):
-        body = body[:-1]
-    rows = []
-    for j, line in enumerate(body):
+    buf = b""
+    lineno = 0
+    while True:
+        nl = buf.find(b"\n")
+        if nl < 0:
+            chunk = fh.read(1 << 16)
+            if not chunk:
+                if not buf.strip():
+                    raise LogError(f"{p}: no header row (expected columns {', '.join(require)})")
+                nl = len(buf)
+                buf += b"\n"
+            else:
+                buf += chunk
+                if len(buf) > (16 << 20):
+                    raise LogError(f"{p}: no header row in the first 16 MiB")
+                continue
+        line = buf[:nl].decode("utf-8").rstrip("\r")
+        buf = buf[nl + 1:]
+        lineno += 1
+        if line.startswith("#") or not line.strip():
+            if line.startswith("# meta "):
+                try:
+                    meta = json.loads(line[len("# meta "):])
+                except json.JSONDecodeError as exc:
+                    raise LogError(f"{p}: line {lineno}: metadata is not valid JSON ({exc.msg})") from None
+                except RecursionError:
+                    raise LogError(f"{p}: line {lineno}: metadata nested too deep") from None
+                if not isinstance(meta, dict):
+                    raise LogError(f"{p}: line {lineno}: metadata is not a JSON object")
+            continue
+        header = [h.strip() for h in next(csv.reader([line]))]
+        missing = [c for c in require if c not in header]
+        if missing:
+            raise LogError(f"{p}: missing column(s) {', '.join(missing)}; found {', '.join(header)[:200]}")
+        return meta, header, lineno, buf
+
+
+def _read_body(p: Path, fh, header: list[str], lineno: int, rest: bytes) -> dict[str, np.ndarray]:
+    """The rows after the header, parsed a block at a time into one preallocated array a column."""
+    ncol = len(header)
+    start = fh.tell() if hasattr(fh, "seekable") and fh.seekable() else None
+    if start is not None:          # count the rows first: one allocation, no growing lists
+        rows_max = rest.count(b"\n") + 1
+        while True:
+            chunk = fh.read(_BLOCK_BYTES)
+            if not chunk:
+                break
+            rows_max += chunk.count(b"\n")
+        fh.seek(start)
+        blocks = _blocks(rest, fh)
+    else:                          # standard input: read it whole (it is bounded by the same limit)
+        from .files import LIMITS
+        body = rest + fh.read(LIMITS["log"] + 1 - len(rest))
+        if len(body) > LIMITS["log"]:
+            raise LogError(f"{p}: more than a log file can need")
+        rows_max = body.count(b"\n") + 1
+        blocks = iter([body])
+    out = np.empty((ncol, rows_max))
+    flags: list | None = None
+    n = 0
+    line_at = lineno + 1           # file line number of the block's first line
+    tail = b""
+    for block, last in _with_last(blocks):
+        block = tail + block
+        if last:
+            cut = len(block)
+            if block and not block.endswith(b"\n"):
+                final = block[block.rfind(b"\n") + 1:]
+                if final.count(b",") != ncol - 1:    # a run killed mid-write: its partial last line
+                    cut = len(block) - len(final)
+            block, tail = block[:cut], b""
+        else:
+            cut = block.rfind(b"\n") + 1
+            block, tail = block[:cut], block[cut:]
+        if not block:
+            continue
+        nlines = block.count(b"\n") + (0 if block.endswith(b"\n") else 1)
+        arr, fl = _parse_fast(block, ncol, nlines), None
+        if arr is None:
+            arr, fl = _parse_slow(p, block, header, line_at)
+        if fl is not None and flags is None:     # a text flag: the column is kept as objects from here on
+            flags = out[header.index("flags"), :n].tolist()
+        if flags is not None:
+            flags.extend(fl if fl is not None else arr[:, header.index("flags")].tolist())
+        out[:, n:n + arr.shape[0]] = arr.T
+        n += arr.shape[0]
+        line_at += nlines
+    if n == 0:
+        raise LogError(f"{p}: no data rows")
+    data = {name: out[k, :n] for k, name in enumerate(header)}
+    if flags is not None:
+        data["flags"] = np.array(flags, dtype=object)
+    return data
+
+
+def _blocks(rest: bytes, fh):
+    if rest:
+        yield rest
+    while True:
+        chunk = fh.read(_BLOCK_BYTES)
+        if not chunk:
+            return
+        yield chunk
+
+
+def _with_last(it):
+    """(item, is_last) for each item of ``it``."""
+    it = iter(it)
+    try:
+        prev = next(it)
+    except StopIteration:
+        return
+    for x in it:
+        yield prev, False
+        prev = x
+    yield prev, True
+
+
+#: blocks at least this large are parsed by pandas' C reader where pandas is installed (the test extra): it
+#: gives the same float64 bits as numpy.loadtxt (tests/test_bad_input_logs.py) about four times faster; a
+#: small log does not pay pandas' import
+_PANDAS_FROM_BYTES = 1 << 20
+
+
+def _pandas():
+    try:
+        import pandas
+    except ImportError:
+        return None
+    return pandas
+
+
+def _parse_fast(block: bytes, ncol: int, nlines: int) -> np.ndarray | None:
+    """The block's rows as a (rows, ncol) array, or None where it is not plain: a blank line, a cell
+    that is not a number, a row of another length (then :func:`_parse_slow` says where)."""
+    if block.count(b",") != nlines * (ncol - 1):
+        return None
+    pd = _pandas() if len(block) >= _PANDAS_FROM_BYTES else None
+    try:
+        if pd is not None:
+            arr = pd.read_csv(io.BytesIO(block), header=None, names=list(range(ncol)), dtype=np.float64, engine="c",
+                              keep_default_na=False, na_values=["nan", "NaN", "-nan"]).to_numpy()
+        else:
+            arr = np.loadtxt(io.BytesIO(block), delimiter=",", dtype=float, ndmin=2, comments=None, quotechar=None,
+                             encoding="utf-8")
+    except ValueError:   # pandas' ParserError is one too
+        return None
+    if arr.shape != (nlines, ncol):
+        return None
+    return arr
+
+
+def _parse_slow(p: Path, block: bytes, header: list[str], line_at: int) -> tuple[np.ndarray, list | None]:
+    """A block line by line: the rows (blank lines skipped), and the ``flags`` column as text where
+    it is not numbers; LogError naming the first bad line."""
+    ncol = len(header)
+    fk = header.index("flags") if "flags" in header else -1
+    rows: list[list[float]] = []
+    flags: list | None = None
+    for j, raw in enumerate(block.decode("utf-8").split("\n")):
+        line = raw.rstrip("\r")
         if not line.strip():
             continue
         cells = line.split(",")
-        if len(cells) != len(header):
-            raise LogError(f"{p}: line {i + 2 + j}: {len(cells)} cells, header has {len(header)}")
-        rows.append(cells)
-    if not rows:
-        raise LogError(f"{p}: no data rows")
-    data: dict[str, np.ndarray] = {}
-    for k, name in enumerate(header):
-        col = [r[k] for r in rows]
-        try:
-            data[name] = np.array([float(c) for c in col])
-        except ValueError:
-            if name == "flags":
-                data[name] = np.array(col, dtype=object)
-                continue
-            bad = next(n for n, c in enumerate(col) if not _is_float(c))
-            raise LogError(f"{p}: line {i + 2 + bad}: column {name!r} is not a number: {col[bad]!r}") from None
-    return meta, data
+        if len(cells) != ncol:
+            raise LogError(f"{p}: line {line_at + j}: {len(cells)} cells, header has {ncol}")
+        row = []
+        for k, c in enumerate(cells):
+            try:
+                row.append(float(c))
+            except ValueError:
+                if k == fk:
+                    if flags is None:
+                        flags = [r[fk] for r in rows]
+                    row.append(0.0)
+                    continue
+                raise LogError(f"{p}: line {line_at + j}: column {header[k]!r} is not a number: {c[:40]!r}") from None
+        if flags is not None:
+            flags.append(cells[fk] if not _is_float(cells[fk]) else float(cells[fk]))
+        rows.append(row)
+    return (np.array(rows, dtype=float).reshape(-1, ncol), flags)
 
 
 def _is_float(s: str) -> bool:

@@ -115,7 +115,7 @@ def _writable_dir(d: Path, what: str, p: Path) -> None:
         raise _err(f"{what} {p}: {problem}")
 
 
-def check_output_file(path, what: str, *, overwrite: bool = True) -> Path:
+def check_output_file(path, what: str, *, overwrite: bool = False) -> Path:
     """A file that can be written (its folder exists or can be made, and is writable), nothing
     written yet; an existing one is refused unless ``overwrite``."""
     p = Path(path)
@@ -129,7 +129,7 @@ def check_output_file(path, what: str, *, overwrite: bool = True) -> Path:
     return p
 
 
-def check_output_dir(path, what: str, *, overwrite: bool = True) -> Path:
+def check_output_dir(path, what: str, *, overwrite: bool = False) -> Path:
     """A folder that exists and is writable, or can be made; an existing one that holds anything is
     refused unless ``overwrite`` (the verb's files in it would be replaced)."""
     p = Path(path)

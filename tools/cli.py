@@ -40,16 +40,42 @@ COMMANDS: dict[str, str] = {
 
 def _user_error_types() -> tuple[type[BaseException], ...]:
     from ballbeam.control.presets import DesignError
+    from ballbeam.models.files import InputFileError
     from ballbeam.models.runlog import LogError
     from ballbeam.models.spec import SpecError
-    types: list[type[BaseException]] = [UserError, SpecError, DesignError, LogError]
+    types: list[type[BaseException]] = [UserError, SpecError, DesignError, LogError, InputFileError]
     for mod, name in (("ballbeam.twin.scenario", "ScenarioError"), ("ballbeam.hardware.board", "BoardError"),
-                      ("ballbeam.control.identify", "IdentificationError")):
+                      ("ballbeam.control.identify", "IdentificationError"), ("ballbeam.control.runtime", "ControllerError")):
         try:
             types.append(getattr(importlib.import_module(mod), name))
         except (ImportError, AttributeError):
             pass
     return tuple(types)
+
+
+#: where the last-resort handler asks for a bug report
+BUG_REPORTS = "the project's issue tracker"
+
+
+def _last_resort(command: str, argv: list[str], exc: BaseException) -> int:
+    """One line for anything unexpected: what failed, on which command line, and a request for a bug
+    report (``BALLBEAM_TRACEBACK=1`` prints the traceback too); exit 1."""
+    import os
+    import shlex
+
+    line = shlex.join(argv)
+    if len(line) > 200:
+        line = line[:197] + "..."
+    msg = " ".join(str(exc).split())
+    if len(msg) > 300:
+        msg = msg[:297] + "..."
+    if os.environ.get("BALLBEAM_TRACEBACK"):
+        import traceback
+        traceback.print_exception(exc, file=sys.stderr)
+    print(f"ballbeam {command}: internal error: {type(exc).__name__}: {msg} (input: ballbeam {line}); "
+          f"this is a bug: please report it to {BUG_REPORTS} with this line (BALLBEAM_TRACEBACK=1 shows the "
+          f"traceback)", file=sys.stderr)
+    return 1
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -104,15 +130,14 @@ def _join_negative_values(argv: list[str]) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
-    args = parser.parse_args(_join_negative_values(list(sys.argv[1:] if argv is None else argv)))
+    args = parser.parse_args(_join_negative_values(argv))
     if not getattr(args, "_run", None):
         parser.print_help()
         return 2
     try:
-        from ._lever import require_supported
-        require_supported(args)
-        return int(args._run(args) or 0)
+        return _run(args)
     except KeyboardInterrupt:
         print("ballbeam: interrupted", file=sys.stderr)
         return 130
@@ -121,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     except _user_error_types() as exc:
-        print(f"ballbeam {args.command}: error: {exc}", file=sys.stderr)
+        print(f"ballbeam {args.command}: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except OSError as exc:   # a write that fails after the checks (disk full, a folder removed): one line
         where = f" {exc.filename}" if getattr(exc, "filename", None) else ""
@@ -129,11 +154,30 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     except (ImportError, RuntimeError) as exc:
         if "MUJOCO_GL" not in str(exc):
-            raise
+            if isinstance(exc, ImportError) and "pip install" in str(exc):   # an extra's one-line hint
+                print(f"ballbeam {args.command}: error: {_one_line(exc)}", file=sys.stderr)
+                return 2
+            return _last_resort(args.command, argv, exc)
         # mujoco refuses to import with a bad MUJOCO_GL, whatever the command
         print(f"ballbeam {args.command}: error: {str(exc).splitlines()[0]}; use MUJOCO_GL=egl "
               f"(headless), osmesa, or glfw (with a display)", file=sys.stderr)
         return 2
+    except MemoryError as exc:
+        return _last_resort(args.command, argv, MemoryError(f"out of memory{': ' + str(exc) if str(exc) else ''} "
+                                                            "(an input the checks let through asked for it)"))
+    except Exception as exc:  # noqa: BLE001 - the last resort: one line, never a traceback
+        return _last_resort(args.command, argv, exc)
+
+
+def _run(args) -> int:
+    from ._lever import require_supported
+    require_supported(args)
+    return int(args._run(args) or 0)
+
+
+def _one_line(exc: BaseException) -> str:
+    """An error's message on one line (a message with a newline would read as two errors)."""
+    return " ".join(str(exc).split("\n")).strip()
 
 
 if __name__ == "__main__":

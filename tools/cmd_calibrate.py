@@ -47,12 +47,12 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
 def _csv_columns(path, need):
     import numpy as np
 
+    from ballbeam.models.files import InputFileError, read_text
     from ballbeam.tools.cli import UserError
-    try:
-        with open(path, encoding="utf-8") as fh:
-            lines = [ln for ln in fh if ln.strip() and not ln.startswith("#")]
-    except OSError as exc:
-        raise UserError(f"{path}: cannot read ({exc.strerror})") from None
+    try:   # a regular file of at most an excitation's 256 MiB (a sweep table is a few hundred rows)
+        lines = [ln for ln in read_text(path, "excitation").splitlines() if ln.strip() and not ln.startswith("#")]
+    except InputFileError as exc:
+        raise UserError(str(exc)) from None
     if not lines:
         raise UserError(f"{path}: empty")
     header = [h.strip() for h in lines[0].split(",")]

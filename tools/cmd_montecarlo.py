@@ -51,6 +51,9 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
 def run(args) -> int:
     from ._validate import check_args, check_spec_rate, physics_dt
     check_args(args)
+    if args.address is not None and args.engine != "ray":   # an option that would do nothing: refused
+        from ._errors import UserError
+        raise UserError("--address joins a Ray cluster: it needs --engine ray")
     from dataclasses import asdict, fields
 
     from ballbeam.control.presets import PRESETS, DesignError

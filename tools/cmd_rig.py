@@ -68,7 +68,8 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
     r.add_argument("--log", metavar="FILE",
                    help="run log CSV, with its metadata in FILE's .meta.json beside it (default a new "
                         "rig-run-<UTC time>.csv in the current folder)")
-    r.add_argument("--overwrite", action="store_true", help="replace an existing --log (default: refuse)")
+    r.add_argument("--overwrite", action="store_true",
+                   help="replace an existing --log, and the .rrd of --rerun save (default: refuse)")
     r.add_argument("--no-log", action="store_true", help="write no log")
     r.add_argument("--json", action="store_true", help="print the run's metrics and timing as one JSON object")
     v = r.add_argument_group("live view (Rerun)")
@@ -159,6 +160,8 @@ def _validate_run(args, spec, dt):
         raise UserError("the board's command limit and low-pass are part of the safety layer and stay on")
     if args.delay:
         raise UserError("--delay is a simulation option; the rig has its own delay")
+    if args.board != "virtual" and getattr(args, "physics_dt", None) is not None:   # it would do nothing there
+        raise UserError("--physics-dt is the virtual board's physics step; a real board has its own physics")
     V.number("--ramp", args.ramp, lo=0.0, hi=60.0, why="the soft start, s")
     V.number("--deadline-ms", args.deadline_ms, lo=0.0, lo_open=True, hi=1000.0,
              why="a sample later than this stops the run; above 1 s the ball is long gone")
@@ -177,7 +180,7 @@ def _validate_run(args, spec, dt):
     if args.rerun == "save":
         from pathlib import Path
         rrd = args.rerun_file or str(Path(log or "rig-run.csv").with_suffix(".rrd"))
-        V.check_output_file(rrd, "--rerun-file")
+        V.check_output_file(rrd, "--rerun-file", overwrite=args.overwrite)   # the one check: no clobbering
     return limits, log, rrd
 
 

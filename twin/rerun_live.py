@@ -235,8 +235,7 @@ class LiveStreamer:
         try:
             self._proc.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
-            self._proc.terminate()
-            self._proc.wait(timeout=5)
+            stats["stopped"] = _stop(self._proc, f"did not end within {timeout_s:g} s of the run's end")
         self._release()
         self.stats = {"pushed": self._n, **stats}
         return self.stats
@@ -260,12 +259,13 @@ class LiveStreamer:
                              f"x {r['x'] * 1e3:.2f} mm, theta {r['theta'] * 1e3:.2f} mrad, u {r['u']:.3f} V")
         if st.get("dropped"):
             lines.append(f"rerun: {st['dropped']} samples dropped (the streaming process fell behind)")
+        if st.get("stopped"):
+            lines.append(f"rerun: the streaming process {st['stopped']}; what it had not written is lost")
         return lines
 
     def _abort(self) -> None:
         if self._proc is not None and self._proc.poll() is None:
-            self._proc.terminate()
-            self._proc.wait(timeout=5)
+            _stop(self._proc, "was stopped")
         self._release()
 
     def _release(self) -> None:
@@ -292,3 +292,26 @@ class LiveStreamer:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+#: seconds a streaming process gets to end after SIGTERM before it is killed
+TERM_GRACE_S = 5.0
+
+
+def _stop(proc, why: str) -> str:
+    """End ``proc``: SIGTERM, then SIGKILL after :data:`TERM_GRACE_S`; what happened, for the report
+    (never subprocess.TimeoutExpired: a process that ignores SIGTERM is killed)."""
+    import subprocess
+
+    proc.terminate()
+    try:
+        proc.wait(timeout=TERM_GRACE_S)
+        return f"{why} and was terminated"
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        try:
+            proc.wait(timeout=TERM_GRACE_S)
+        except subprocess.TimeoutExpired:
+            return f"{why}, ignored SIGTERM and SIGKILL for {2 * TERM_GRACE_S:g} s, and was left behind (pid {proc.pid})"
+        return f"{why}, ignored SIGTERM for {TERM_GRACE_S:g} s and was killed"
+

@@ -65,7 +65,18 @@ class Run:
 
 def make_plant(kind: str, spec: RigSpec, dt_s: float, chain: Chain, **kwargs):
     """A plant of ``kind`` (twin, nonlinear, linear) for the chain's friction and inductance; for a
-    lever-arm spec (``layout = "lever_arm"``) the twin is :class:`~ballbeam.twin.lever_plant.LeverPlant`."""
+    lever-arm spec (``layout = "lever_arm"``) the twin is :class:`~ballbeam.twin.lever_plant.LeverPlant`.
+    A period, physics step or delay the plant cannot take (a delay that is not a whole number of
+    physics steps) is a ScenarioError, one line."""
+    try:
+        return _make_plant(kind, spec, dt_s, chain, **kwargs)
+    except ScenarioError:
+        raise
+    except ValueError as exc:
+        raise ScenarioError(str(exc)) from None
+
+
+def _make_plant(kind: str, spec: RigSpec, dt_s: float, chain: Chain, **kwargs):
     if getattr(spec, "layout", "direct") == "lever_arm":
         if kind != "twin":
             raise ScenarioError(f"{spec.source}: the lever-arm layout has the MuJoCo twin only (plant twin), not {kind!r}")

@@ -29,7 +29,6 @@ and run log's ``theta`` too), not the beam angle alpha (about r_arm / L = 1/16.7
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from dataclasses import dataclass
@@ -84,15 +83,18 @@ def linear_design(spec, name: str):
     """The :class:`~ballbeam.control.presets.Design` of a preset or linear design file, or None for
     a controller that only has a scalar runtime form."""
     from ballbeam.control.construct import structures
-    from ballbeam.control.presets import PRESETS, design, load_design_spec
+    from ballbeam.control.presets import PRESETS, DesignError, design, load_design_spec
+    from ballbeam.models.files import read_json
 
     if name in structures():
         return None
     if name in PRESETS:
         return design(spec, PRESETS[name], name=name)
     try:
-        data = json.loads(Path(name).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+        data = read_json(name, "design")
+    except (OSError, ValueError) as exc:
+        if Path(name).exists() or Path(name).is_symlink():   # a file that is there but cannot be read: say why
+            raise DesignError(str(exc)) from None
         data = None
     if isinstance(data, dict) and data.get("structure") in _LINEAR:
         return design(spec, load_design_spec(name), name=Path(name).stem)
