@@ -17,6 +17,23 @@ REFERENCE_KINDS = ("fixed", "random_step", "square")
 #: The longest computation delay the randomisation draws (s): 50 periods at 1 kHz, ten times the
 #: robustness issue's 5 ms, far past where a 1 kHz design still balances.
 MAX_DELAY_S = 0.05
+#: the longest episode: an hour, as every run of the project (tools/_validate.MAX_DURATION_S)
+MAX_DURATION_S = 3600.0
+
+
+def check_batch_memory(num_envs: int, samples: int) -> None:
+    """ValueError (one line, with the estimate) where ``num_envs`` twins of ``samples`` inner ticks
+    each need more than the memory budget (:data:`ballbeam.models.budget.MAX_BYTES`): each env holds
+    its noise tracks (:data:`~ballbeam.models.budget.GYM_BYTES_PER_ENV_SAMPLE` a tick) and its
+    MjData and state (:data:`~ballbeam.models.budget.GYM_BYTES_PER_ENV`)."""
+    from ballbeam.models import budget as bu
+
+    n, s = int(num_envs), int(samples)
+    per_env = bu.GYM_BYTES_PER_ENV + s * bu.GYM_BYTES_PER_ENV_SAMPLE
+    need = n * per_env
+    if need > bu.MAX_BYTES:
+        raise ValueError(f"num_envs={n} of {s} inner ticks need ~{need / 1e9:.1f} GB (at most {bu.MAX_BYTES / 1e9:.1f} GB): "
+                         f"at most {int(bu.MAX_BYTES // per_env)} envs of this duration_s")
 
 
 @dataclass(frozen=True)
@@ -159,6 +176,9 @@ class EnvOptions:
             raise ValueError(f"env_step_s={self.env_step_s} is not a whole number of inner periods of {inner_dt_s} s")
         if not (math.isfinite(self.duration_s) and self.duration_s >= self.env_step_s):
             raise ValueError(f"duration_s={self.duration_s} must be at least one env step")
+        if self.duration_s > MAX_DURATION_S:
+            raise ValueError(f"duration_s={self.duration_s:g} is beyond {MAX_DURATION_S:g} s: an episode's noise tracks are "
+                             f"drawn for its whole length at reset (24 B an inner tick), and a run is at most an hour")
         if self.reference not in REFERENCE_KINDS:
             raise ValueError(f"reference={self.reference!r}: one of {', '.join(REFERENCE_KINDS)}")
         resolved = self.for_travel(travel_m)

@@ -23,7 +23,7 @@ from gymnasium.vector.utils import batch_space
 
 from . import _backend as B
 from .episode import draw_episode, reference_at, reward, termination_cost
-from .options import EnvOptions, options_from_kwargs
+from .options import EnvOptions, check_batch_memory, options_from_kwargs
 from .spaces import action_space, observation_space
 
 __all__ = ["BallBeamVectorEnv"]
@@ -60,6 +60,7 @@ class BallBeamVectorEnv(VectorEnv):
             raise ValueError("num_envs must be at least 1")
         self.options, self.rig_spec, self.inner_dt_s = o, spec, dt
         self.ticks_per_step, self.max_steps = o.steps(dt)
+        check_batch_memory(n, self.max_steps * self.ticks_per_step + 1)   # before anything is allocated
         self.v_max = float(spec.motor_voltage_limit_V)
         self.single_action_space = action_space(self.v_max)
         self.single_observation_space = observation_space(spec, dt)

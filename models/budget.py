@@ -3,8 +3,9 @@
 Every verb that keeps a run in memory checks its estimate against :data:`MAX_BYTES` before
 anything is allocated (``ballbeam.tools._validate.samples_budget``; the gym's vector env for its
 batch). The per-sample figures are measured, not guessed: ``tests/test_bad_input_memory.py``
-measures them with ``tracemalloc`` (the slope of the peak between two run lengths) and fails if
-the estimate is below the measurement or more than 1.5x above it.
+measures them (``tracemalloc``'s peak for the Python runs, the resident set for the gym's batch,
+whose MuJoCo data tracemalloc does not see: the slope between two sizes) and fails if an estimate
+is below the measurement or more than 1.5x above it.
 """
 
 from __future__ import annotations
@@ -24,5 +25,5 @@ RIG_BYTES_PER_SAMPLE = 1000.0
 #: the gym's vector env: three float64 noise tracks (position, angle, input) per env and inner tick
 GYM_BYTES_PER_ENV_SAMPLE = 24.0
 #: the gym's vector env: one env's MjData, chain state and episode bookkeeping, beyond its noise tracks
-#: (measured below 100 kB an env at 64 envs; 200 kB with the slack)
-GYM_BYTES_PER_ENV = 200e3
+#: (measured 9 to 21 kB an env: RSS slope over 16-288 envs of 1 s, 2 s and 20 s episodes; 30 kB with the slack)
+GYM_BYTES_PER_ENV = 30e3

@@ -26,10 +26,11 @@ __all__ = ["number", "integer", "rate_Hz", "duration_s", "seed", "samples_budget
 MAX_DURATION_S = 3600.0
 MAX_RATE_HZ = 1e5
 MIN_RATE_HZ = 1.0
-#: ~30 float columns of 8 bytes per sample of one run; the most any verb may hold in memory is
-#: MAX_BYTES (2e7 samples of one run, ~5 GB: under the 8 GB of a small machine with room to spare)
-BYTES_PER_SAMPLE = 240
-MAX_BYTES = 4.8e9
+from ballbeam.models.budget import MAX_BYTES, RIG_BYTES_PER_SAMPLE, SIMULATE_BYTES_PER_SAMPLE  # noqa: E402
+
+#: what one sample of a simulated run holds in memory (measured: models/budget.py); the most any verb
+#: may hold is MAX_BYTES (4.8 GB, under the 8 GB of a small machine with room to spare)
+BYTES_PER_SAMPLE = SIMULATE_BYTES_PER_SAMPLE
 MAX_SAMPLES = int(MAX_BYTES // BYTES_PER_SAMPLE)
 MAX_GAIN = 1e6
 MAX_SEED = 2**32 - 1

@@ -201,7 +201,7 @@ def _run(args) -> int:
     dt = args.dt if args.dt is not None else 1.0 / spec.sampling.control_rate_Hz
     limits, log, rrd = _validate_run(args, spec, dt)
     sc, chain = scenario_from_args(args, spec, dt)
-    V.samples_budget(sc.duration_s, dt, what="the run")
+    V.samples_budget(sc.duration_s, dt, what="the run", bytes_per_sample=V.RIG_BYTES_PER_SAMPLE)
     vlim = args.voltage_limit if args.voltage_limit is not None else spec.motor_voltage_limit_V
     if not (math.isfinite(vlim) and vlim > 0):
         raise ScenarioError(f"--voltage-limit must be positive, got {vlim}")
