@@ -120,8 +120,14 @@ def open_input(path: str | Path, kind: str) -> tuple[BinaryIO, int]:
         raise
 
 
+#: standard input, once read (a verb may read its ``-`` spec twice: the layout check, then the run)
+_stdin: dict[str, bytes] = {}
+
+
 def read_bytes(path: str | Path, kind: str) -> bytes:
     """The whole of a regular input file of ``kind`` (or ``-``), at most its limit (InputFileError)."""
+    if str(path) == "-" and "data" in _stdin:
+        return _stdin["data"]
     fh, _ = open_input(path, kind)
     limit = LIMITS[kind]
     try:
@@ -133,6 +139,8 @@ def read_bytes(path: str | Path, kind: str) -> bytes:
             fh.close()
     if len(data) > limit:
         raise InputFileError(f"{path}: more than {_A.get(kind, 'a')} {_WHAT[kind]} can need (at most {_size(limit)})")
+    if str(path) == "-":
+        _stdin["data"] = data
     return data
 
 
