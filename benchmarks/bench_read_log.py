@@ -40,8 +40,9 @@ print(json.dumps({"rows": n, "columns": len(d), "wall_s": wall, "cpu_s": cpu, "p
 
 def make_log(folder: Path, hours: float) -> Path:
     short = folder / "short.csv"
+    # run from the folder: in the repository root its control/ would shadow python-control
     subprocess.run([sys.executable, "-m", "ballbeam.tools.cli", "rig", "run", "--board", "virtual", "--duration", "20",
-                    "--log", str(short), "--deadline-ms", "1000", "--json"], check=True, capture_output=True,
+                    "--log", str(short), "--deadline-ms", "1000", "--json"], check=True, capture_output=True, cwd=folder,
                    env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
     lines = short.read_text().splitlines()
     header, body = lines[0], [ln.split(",", 1)[1] for ln in lines[1:]]
@@ -71,7 +72,7 @@ def main(argv=None) -> int:
         if not log.exists():
             log = make_log(folder, a.hours)
         r = subprocess.run([sys.executable, "-c", _READ, str(log), "numpy" if a.numpy else "auto"],
-                           check=True, capture_output=True, text=True)
+                           check=True, capture_output=True, text=True, cwd=folder)   # not the repo: control/ shadows python-control
         res = json.loads(r.stdout)
         res["file_MB"] = log.stat().st_size / 1e6
         print(json.dumps(res))
