@@ -41,16 +41,17 @@ class UserError(Exception):
 
 
 def _user_error_types() -> tuple[type[BaseException], ...]:
-    from ballbeam.control.presets import DesignError
-    from ballbeam.models.runlog import LogError
-    from ballbeam.models.spec import SpecError
-    types: list[type[BaseException]] = [UserError, SpecError, DesignError, LogError]
-    for mod, name in (("ballbeam.twin.scenario", "ScenarioError"), ("ballbeam.hardware.board", "BoardError"),
+    # An exception's class is in an imported module: look the project's error types up in sys.modules
+    # only, so that printing an error imports nothing (not python-control, not scipy.signal) and cannot
+    # raise an import error of its own.
+    types: list[type[BaseException]] = [UserError]
+    for mod, name in (("ballbeam.models.spec", "SpecError"), ("ballbeam.control.presets", "DesignError"),
+                      ("ballbeam.models.runlog", "LogError"), ("ballbeam.twin.scenario", "ScenarioError"),
+                      ("ballbeam.hardware.board", "BoardError"),
                       ("ballbeam.control.identify", "IdentificationError")):
-        try:
-            types.append(getattr(importlib.import_module(mod), name))
-        except (ImportError, AttributeError):
-            pass
+        t = getattr(sys.modules.get(mod), name, None)
+        if isinstance(t, type) and issubclass(t, BaseException):
+            types.append(t)
     return tuple(types)
 
 
@@ -130,6 +131,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"ballbeam {args.command}: error:{where} {exc.strerror or exc}", file=sys.stderr)
         return 1
     except (ImportError, RuntimeError) as exc:
+        if isinstance(exc, ImportError) and exc.name == "control":   # python-control shadowed or missing
+            print(f"ballbeam {args.command}: error: {exc}", file=sys.stderr)
+            return 2
         if "MUJOCO_GL" not in str(exc):
             raise
         # mujoco refuses to import with a bad MUJOCO_GL, whatever the command
