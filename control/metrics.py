@@ -1,4 +1,12 @@
-"""Metrics of a run: per-step settling, rise and overshoot, tracking error, tilt, voltage, saturation.
+"""Metrics of a run: per-step settling, rise and overshoot, or tracking figures; tilt, voltage, saturation.
+
+Reference kind (:func:`reference_kind`)
+    A reference that only jumps (a step, a square wave: every change is a single sample's, the value held
+    in between) is cut into steps, with the step figures below. A reference that moves over consecutive
+    samples (a sine, a ramp, any other profile) has no steps to settle: it gets the tracking figures of
+    :mod:`ballbeam.control.tracking` instead (the error after a settling window, the lag, and for a sine the
+    gain and phase at its frequency). A figure that does not apply to the kind is absent from the result,
+    never 0 or NaN.
 
 Steps
     The reference is cut into steps where it changes value (:func:`reference_steps`). A run
@@ -26,7 +34,7 @@ Overshoot
 
 Steady-state error
     The mean of ``x - reference`` over the last ``tail_s`` of the step (or the last quarter of
-    the step when that is shorter), the rest of the step being transient.
+    the step when that is shorter, and at least its last sample), the rest of the step being transient.
 
 Run summary (:func:`run_metrics`)
     With one step, its figures. With several (a square wave), the worst over the steps: the
@@ -35,6 +43,10 @@ Run summary (:func:`run_metrics`)
     ``steps_settled_5`` count the steps and those that settle to 5 %. ``run_metrics(...,
     per_step=True)`` adds ``steps``, one dict per step, and :func:`step_summary` gives the
     median, minimum and maximum of each per-step figure.
+
+Whole run (every kind)
+    ``tilt_min_deg``, ``tilt_max_deg``, ``tilt_range_deg``, ``rms_voltage_V``, ``peak_voltage_V``,
+    ``saturation_time_s`` (time at the voltage limit) and ``left_beam``.
 
 :data:`WORST` says which extreme of each metric is the bad one (e.g. the *minimum* of
 ``tilt_min_deg``), for summaries over many runs.
@@ -47,17 +59,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["run_metrics", "settling_time", "rise_time", "reference_steps", "step_metrics", "step_summary",
-           "Step", "METRIC_NAMES", "WORST", "HOLD_S"]
+from .tracking import SETTLE_S, TRACKING_METRIC_NAMES, tracking_metrics
+
+__all__ = ["run_metrics", "settling_time", "rise_time", "reference_steps", "reference_kind", "step_metrics",
+           "step_summary", "Step", "METRIC_NAMES", "STEP_METRIC_NAMES", "TRACKING_METRIC_NAMES", "WORST", "HOLD_S"]
 
 #: How long (s) the ball must stay in the band, before its step ends, to count as settled.
 HOLD_S = 1.0
 
+#: The metrics of a run whose reference is steps (:func:`reference_kind`), in order.
 METRIC_NAMES = (
     "settling_time_2_s", "settling_time_5_s", "settling_time_80_s", "rise_time_s", "overshoot_percent",
     "steady_state_error_m", "tilt_min_deg", "tilt_max_deg", "tilt_range_deg", "rms_voltage_V",
     "peak_voltage_V", "saturation_time_s", "left_beam", "step_count", "steps_settled_5",
 )
+#: Those of them that only a step reference has.
+STEP_METRIC_NAMES = ("settling_time_2_s", "settling_time_5_s", "settling_time_80_s", "rise_time_s",
+                     "overshoot_percent", "steady_state_error_m", "step_count", "steps_settled_5")
 
 #: The bad extreme of each metric over many runs: "max" (larger is worse), "min" (smaller is
 #: worse), "abs" (larger magnitude is worse, sign kept), "count" (neither).
@@ -66,6 +84,7 @@ WORST = {
     "overshoot_percent": "max", "steady_state_error_m": "abs", "tilt_min_deg": "min", "tilt_max_deg": "max",
     "tilt_range_deg": "max", "rms_voltage_V": "max", "peak_voltage_V": "max", "saturation_time_s": "max",
     "step_count": "count", "steps_settled_5": "min",
+    "tracking_rms_error_m": "max", "tracking_max_error_m": "max", "tracking_lag_s": "abs",
 }
 
 _BANDS = {"settling_time_2_s": 0.02, "settling_time_5_s": 0.05, "settling_time_80_s": 0.20}
@@ -100,6 +119,13 @@ def reference_steps(x, reference) -> list[Step]:
         before = float(x[0]) if k == 0 else float(reference[a - 1])
         steps.append(Step(a, b, before, float(reference[a])))
     return steps
+
+
+def reference_kind(reference) -> str:
+    """``"steps"`` when the reference only jumps (no two consecutive samples both change), else ``"continuous"``."""
+    r = np.asarray(reference, dtype=float)
+    changed = np.abs(np.diff(r)) > 1e-12
+    return "continuous" if bool(np.any(changed[1:] & changed[:-1])) else "steps"
 
 
 def _settle(t, x, reference, step: Step, band_fraction: float, hold_s: float, dt: float) -> float | None:
@@ -147,6 +173,7 @@ def step_metrics(t, reference, x, *, hold_s: float = HOLD_S, tail_s: float = 2.0
         seg, ref = x[s.start:s.stop], reference[s.start:s.stop]
         ts = t[s.start:s.stop]
         tail = ts >= ts[-1] + dt - min(tail_s, 0.25 * (ts[-1] + dt - ts[0]))
+        tail[-1] = True                              # a step of one sample still has its last one
         m = {"t_s": float(ts[0]), "before_m": s.before, "after_m": s.after, "size_m": s.size}
         for k, band in _BANDS.items():
             m[k] = _settle(t, x, reference, s, band, hold_s, dt)
@@ -187,7 +214,7 @@ def _worst(values: list, how: str):
 
 def run_metrics(t, reference, x, theta, u, *, voltage_limit_V: float, travel_m: float,
                 left_beam: bool | None = None, tail_s: float = 2.0, hold_s: float = HOLD_S,
-                per_step: bool = False) -> dict:
+                per_step: bool = False, settle_s: float = SETTLE_S) -> dict:
     """The metrics of a run as one dict (SI units; angles in degrees where the name says so).
 
     Parameters
@@ -205,22 +232,24 @@ def run_metrics(t, reference, x, theta, u, *, voltage_limit_V: float, travel_m: 
     hold_s : float
         How long the ball must stay in the band before its step ends to count as settled.
     per_step : bool
-        Add ``steps``: the list of :func:`step_metrics`.
+        Add ``steps``: the list of :func:`step_metrics` (a step reference only).
+    settle_s : float
+        A continuous reference's start-up window, left out of its tracking figures.
 
-    The step figures are those of the one step, or the worst over the steps of a run with
-    several (module docstring); those of a zero-size step are ``None``.
+    A step reference: the step figures of the one step, or the worst over the steps of a run with
+    several (module docstring); those of a zero-size step are ``None``. A continuous reference: the
+    tracking figures of :func:`~ballbeam.control.tracking.tracking_metrics` instead, and none of the
+    step figures. The whole-run figures in both cases.
     """
     t, reference, x, theta, u = (np.asarray(a, dtype=float) for a in (t, reference, x, theta, u))
     dt = float(t[1] - t[0]) if t.size > 1 else 0.0
-    steps = step_metrics(t, reference, x, hold_s=hold_s, tail_s=tail_s)
-    real = [s for s in steps if s["size_m"] != 0]
-    out: dict = {}
-    for k in _STEP_KEYS:
-        if k == "steady_state_error_m":
-            # defined for a zero step too: it is where the ball rests against where it should
-            out[k] = _worst([s[k] for s in (real or steps)], "abs")
-        else:
-            out[k] = _worst([s[k] for s in real], WORST[k]) if real else None
+    if reference_kind(reference) == "steps":
+        steps = step_metrics(t, reference, x, hold_s=hold_s, tail_s=tail_s)
+        out = _step_figures(steps)
+        if per_step:
+            out["steps"] = steps
+    else:
+        out = tracking_metrics(t, reference, x, settle_s=settle_s)
     deg = np.degrees(theta)
     sat = np.abs(u) >= voltage_limit_V * (1 - 1e-9)
     off = bool(np.any(np.abs(x) >= travel_m)) or bool(left_beam)
@@ -232,9 +261,22 @@ def run_metrics(t, reference, x, theta, u, *, voltage_limit_V: float, travel_m: 
         "peak_voltage_V": float(np.abs(u).max()),
         "saturation_time_s": float(np.count_nonzero(sat) * dt),
         "left_beam": off,
-        "step_count": len(real),
-        "steps_settled_5": sum(s["settling_time_5_s"] is not None for s in real),
     })
-    if per_step:
-        out["steps"] = steps
+    for k in ("step_count", "steps_settled_5", "steps"):     # in METRIC_NAMES' order, the per-step list last
+        if k in out:
+            out[k] = out.pop(k)
+    return out
+
+
+def _step_figures(steps: list[dict]) -> dict:
+    real = [s for s in steps if s["size_m"] != 0]
+    out: dict = {}
+    for k in _STEP_KEYS:
+        if k == "steady_state_error_m":
+            # defined for a zero step too: it is where the ball rests against where it should
+            out[k] = _worst([s[k] for s in (real or steps)], "abs")
+        else:
+            out[k] = _worst([s[k] for s in real], WORST[k]) if real else None
+    out["step_count"] = len(real)
+    out["steps_settled_5"] = sum(s["settling_time_5_s"] is not None for s in real)
     return out

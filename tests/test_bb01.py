@@ -110,7 +110,10 @@ def test_ee222_score_closed_form():
     theta = np.zeros_like(t)
     theta[500] = math.radians(61)
     assert ee222.ee222_score(t, p, theta, p_ref, u)["ee222_safety_violation"]
-    assert math.isinf(ee222.ee222_score(t[:100], p[:100], theta[:100], p_ref[:100], u[:100])["ee222_score"])
+    assert s["ee222_complete"] and s["ee222_score"] == pytest.approx(s["ee222_tracking_cost"] + s["ee222_energy_cost"])
+    short = ee222.ee222_score(t[:100], p[:100], theta[:100], p_ref[:100], u[:100])   # 1 s of the course's 90 s
+    assert not short["ee222_complete"] and "ee222_score" not in short
+    assert short["ee222_tracking_cost"] == pytest.approx(1800 * 100 * 1e-6 * 0.01 / (t[99] - t[0]))
 
 
 def _lqr(bb01, reference=None, name="lqr"):

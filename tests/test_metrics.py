@@ -8,7 +8,8 @@ import control as ct
 import numpy as np
 import pytest
 
-from ballbeam.control.metrics import HOLD_S, WORST, METRIC_NAMES, reference_steps, run_metrics, settling_time, step_summary
+from ballbeam.control.metrics import (HOLD_S, METRIC_NAMES, WORST, reference_kind, reference_steps, run_metrics,
+                                      settling_time, step_summary)
 
 DT = 1e-3
 
@@ -121,7 +122,8 @@ def test_steps_of_a_constant_reference_start_from_x0():
 
 
 def test_every_metric_has_a_worst_extreme():
-    assert set(WORST) == set(METRIC_NAMES) - {"left_beam"}
+    assert set(WORST) == set(METRIC_NAMES) - {"left_beam"} | {"tracking_rms_error_m", "tracking_max_error_m",
+                                                               "tracking_lag_s"}
     assert WORST["tilt_min_deg"] == "min" and WORST["tilt_max_deg"] == "max"
 
 
@@ -192,3 +194,118 @@ def test_montecarlo_runs_a_saved_design_file_as_its_preset(tmp_path, capsys):
     assert main([*base, "--controller", str(bad)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "vectorised linear design" in err[0]
+
+
+# --- metrics by reference kind -------------------------------------------------------------------------
+
+def _ref(kind, t, **kw):
+    from ballbeam.twin.scenario import Reference
+    return Reference(kind=kind, **kw).sample(t)
+
+
+def test_reference_kind_steps_or_continuous():
+    t = np.arange(0, 30, DT)
+    assert reference_kind(_ref("step", t, start_s=1.0)) == "steps"
+    assert reference_kind(_ref("square", t, period_s=4.0)) == "steps"
+    assert reference_kind(np.tile([0.1, 0.1, -0.1, -0.1], 100)) == "steps"     # each value held 2 samples
+    assert reference_kind(np.tile([0.1, -0.1], 100)) == "continuous"           # it moves every sample
+    assert reference_kind(_ref("ramp", t, period_s=10.0)) == "continuous"
+    assert reference_kind(_ref("sine", t, period_s=10.0)) == "continuous"
+    assert reference_kind(np.zeros(5)) == "steps"
+
+
+def test_a_pure_delay_gives_its_lag():
+    # x(t) = r(t - D): the lag is D, between samples too (the error's sum of squares is a parabola in d)
+    t = np.arange(0, 30, DT)
+    D = 0.2345                                       # 234.5 samples
+    m = _m(t, 0.01 * t, 0.01 * (t - D))
+    assert m["tracking_lag_s"] == pytest.approx(D, abs=1e-9)
+    assert m["tracking_rms_error_m"] == pytest.approx(0.01 * D, rel=1e-9)
+    assert m["tracking_max_error_m"] == pytest.approx(0.01 * D, rel=1e-9)
+    assert m["tracking_from_s"] == pytest.approx(5.0)
+    # the project's ramp (0 to 0.2 m over 10 s, then held), delayed by whole samples
+    r = _ref("ramp", t, amplitude=0.2, period_s=10.0)
+    k = 300
+    x = np.concatenate([np.zeros(k), r[:-k]])
+    assert _m(t, r, x)["tracking_lag_s"] == pytest.approx(k * DT, abs=1e-6)   # the hold makes e(d) kinked
+    # a lead is a negative lag
+    x = np.concatenate([r[k:], np.full(k, r[-1])])
+    assert _m(t, r, x)["tracking_lag_s"] == pytest.approx(-k * DT, abs=1e-6)
+
+
+@pytest.mark.parametrize("gain, phase_deg", [(0.8, -30.0), (1.25, 10.0), (0.5, -150.0)])
+def test_a_sine_gives_its_gain_and_phase_back(gain, phase_deg):
+    # r = A sin(w t), x = g A sin(w t + phi) + c: gain g, phase phi, lag -phi / w (within half a period)
+    period, amp = 10.0, 0.1
+    w = 2 * math.pi / period
+    t = np.arange(0, 90, DT)
+    phi = math.radians(phase_deg)
+    r = _ref("sine", t, amplitude=amp, period_s=period)
+    x = gain * amp * np.sin(w * t + phi) + 0.003
+    m = _m(t, r, x)
+    assert m["reference_period_s"] == pytest.approx(period, rel=1e-9)
+    assert m["tracking_gain"] == pytest.approx(gain, rel=1e-8)
+    assert m["tracking_phase_deg"] == pytest.approx(phase_deg, abs=1e-6)
+    assert m["tracking_lag_s"] == pytest.approx(-phi / w, abs=1e-6)
+    e = x[t >= 5.0 - DT / 2] - r[t >= 5.0 - DT / 2]
+    assert m["tracking_rms_error_m"] == pytest.approx(math.sqrt(np.mean(e ** 2)), rel=1e-12)
+
+
+def test_a_sine_on_a_delayed_start_and_an_offset():
+    # the reference starts moving at start_s: the window counts from there, the phase is the response's
+    t = np.arange(0, 60, DT)
+    r = _ref("sine", t, amplitude=0.05, offset=0.02, start_s=3.0, period_s=4.0)
+    D = 0.4
+    x = np.interp(t - D, t, r, left=0.02)
+    m = _m(t, r, x)
+    assert m["tracking_from_s"] == pytest.approx(8.0, abs=DT)
+    assert m["tracking_gain"] == pytest.approx(1.0, rel=1e-6)
+    assert m["tracking_phase_deg"] == pytest.approx(-360 * D / 4.0, abs=1e-3)
+    assert m["tracking_lag_s"] == pytest.approx(D, abs=1e-6)
+
+
+@pytest.mark.parametrize("kind, kw", [("step", {}), ("square", {"period_s": 8.0}), ("square", {"period_s": 2 * DT}),
+                                      ("square", {"period_s": 0.01}),
+                                      ("ramp", {"period_s": 10.0}), ("sine", {"period_s": 10.0}),
+                                      ("sine", {"period_s": 0.05})])
+def test_no_warning_nan_or_absurd_figure_for_any_kind(kind, kw):
+    """The run of the issue (a 0.1 m sine gave an overshoot of 6.5e8 %, a NaN steady-state error and a
+    'Mean of empty slice'): every figure present is finite and of the run's own scale, and a figure that
+    does not apply to the reference's kind is absent."""
+    import warnings
+
+    from ballbeam.control.metrics import STEP_METRIC_NAMES, TRACKING_METRIC_NAMES
+
+    t = np.arange(0, 20, DT)
+    r = _ref(kind, t, amplitude=0.1, **kw)
+    x = np.empty_like(r)                              # a first-order follower, tau 0.3 s, plus sensor-like noise
+    x[0], a = 0.0, math.exp(-DT / 0.3)
+    for i in range(1, t.size):
+        x[i] = a * x[i - 1] + (1 - a) * r[i - 1]
+    x += 1e-4 * np.random.default_rng(0).standard_normal(t.size)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        m = _m(t, r, x)
+    for k, v in m.items():
+        if isinstance(v, float):
+            assert math.isfinite(v), (k, v)
+    if reference_kind(r) == "steps":
+        assert not set(TRACKING_METRIC_NAMES) & set(m)
+        assert m["overshoot_percent"] < 100 and abs(m["steady_state_error_m"]) < 0.2
+    else:
+        assert not set(STEP_METRIC_NAMES) & set(m)
+        assert 0 < m["tracking_rms_error_m"] <= m["tracking_max_error_m"] < 0.2
+        if kind == "sine":
+            # the follower's own response at the sine's frequency: (1 - a) z^-1 / (1 - a z^-1), z = e^{j w dt}
+            z = np.exp(2j * math.pi / kw["period_s"] * DT)
+            h = (1 - a) / z / (1 - a / z)
+            assert m["reference_period_s"] == pytest.approx(kw["period_s"], rel=1e-9)
+            assert m["tracking_gain"] == pytest.approx(abs(h), rel=5e-3)           # the noise: ~5e-4 rel, 1 sigma
+            assert m["tracking_phase_deg"] == pytest.approx(math.degrees(np.angle(h)), abs=0.3)
+
+
+def test_a_run_inside_the_settling_window_has_no_tracking_figures():
+    t = np.arange(0, 4, DT)
+    m = _m(t, _ref("sine", t, amplitude=0.1, period_s=2.0), np.zeros_like(t))
+    assert not any(k.startswith("tracking_") for k in m) and "overshoot_percent" not in m
+    assert m["rms_voltage_V"] == 0.0

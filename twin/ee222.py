@@ -28,8 +28,12 @@ def ee222_scenario() -> Scenario:
 
 
 def ee222_score(t, p, theta, p_ref, u) -> dict:
-    """The EE222 score of a run (samples evenly spaced, each held for one period); ``inf`` for a run
-    shorter than 90 s."""
+    """The EE222 score of a run (samples evenly spaced, each held for one period).
+
+    ``ee222_complete`` says whether the run covers the course's 90 s. A shorter run is incomplete: it has
+    no ``ee222_score`` (the course scores 90 s), only its tracking and energy costs, the time means over
+    the run's own length.
+    """
     t, p, theta, p_ref, u = (np.asarray(a, float) for a in (t, p, theta, p_ref, u))
     if not (t.shape == p.shape == theta.shape == p_ref.shape == u.shape):
         raise ValueError("ee222_score: the series differ in length")
@@ -39,17 +43,20 @@ def ee222_score(t, p, theta, p_ref, u) -> dict:
     control = float(np.sum(u ** 2) * dt / span)
     late = t > _SAFE_AFTER_S
     unsafe = bool(np.any(np.abs(p[late]) >= _SAFE_BALL_M) or np.any(np.abs(theta[late]) >= _SAFE_THETA_RAD))
-    score = _W_TRACK * tracking + _W_INPUT * control + _W_SAFETY * unsafe
-    if t[-1] + dt < EE222_DURATION_S - 1e-9:      # each sample holds for dt: n samples cover n dt
-        score = math.inf
-    return {"ee222_score": score, "ee222_tracking_cost": _W_TRACK * tracking, "ee222_energy_cost": _W_INPUT * control,
-            "ee222_safety_violation": unsafe}
+    complete = bool(t[-1] + dt >= EE222_DURATION_S - 1e-9)     # each sample holds for dt: n samples cover n dt
+    out = {"ee222_complete": complete}
+    if complete:
+        out["ee222_score"] = _W_TRACK * tracking + _W_INPUT * control + _W_SAFETY * unsafe
+    out.update({"ee222_tracking_cost": _W_TRACK * tracking, "ee222_energy_cost": _W_INPUT * control,
+                "ee222_safety_violation": unsafe})
+    return out
 
 
 def ee222_metrics(run) -> dict:
     """The EE222 score of a run of :func:`ballbeam.twin.sim.simulate` on a lever-arm twin (true ball
     position and servo angle, the motor voltage), plus the largest beam angle; a run whose ball
-    left the beam scores ``inf``, as EE222's ends there (its ode event, run_matlab_ball_and_beam.m:54-58)."""
+    left the beam scores ``inf`` whatever its length, as EE222's ends there (its ode event,
+    run_matlab_ball_and_beam.m:54-58); a shorter run that kept the ball is incomplete (:func:`ee222_score`)."""
     d = run.data
     m = ee222_score(d["t"], d["x_true"], d["theta_true"], d["reference"], d["u"])
     m["rms_error_m"] = float(np.sqrt(np.mean((d["x_true"] - d["reference"]) ** 2)))
