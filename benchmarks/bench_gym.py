@@ -43,9 +43,8 @@ def main(argv=None) -> int:
 
     n, steps = args.num_envs, args.steps
     rng = np.random.default_rng(0)
-    acts = rng.uniform(-6.0, 6.0, (steps, n, 1))
-
     env = gym.make("ballbeam/BallBeam-v0", spec=args.spec)
+    acts = rng.uniform(-6.0, 6.0, (steps, n, 1)) / env.unwrapped.v_max     # +-6 V as actions (volts / v_max)
     m = env.unwrapped.ticks_per_step
 
     def single() -> float:

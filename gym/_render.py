@@ -4,7 +4,21 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["Renderer", "HumanViewer"]
+__all__ = ["Renderer", "HumanViewer", "display_available", "render_modes"]
+
+
+def display_available() -> bool:
+    """Whether a window can be opened: on Linux a DISPLAY or WAYLAND_DISPLAY; elsewhere assumed."""
+    import os
+    import sys
+    return not sys.platform.startswith("linux") or bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def render_modes(declared) -> list[str]:
+    """The render modes this machine can serve of those a class declares: ``"human"`` only with a display,
+    so that ``gymnasium.utils.env_checker.check_env``, which renders every mode an env declares, passes
+    on a headless machine (``render_mode="human"`` there is still one-line RuntimeError at the first render)."""
+    return [m for m in declared if m != "human" or display_available()]
 
 
 class Renderer:
@@ -37,10 +51,7 @@ class HumanViewer:
     """
 
     def __init__(self, spec):
-        import os
-        import sys
-
-        if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        if not display_available():
             raise RuntimeError("render_mode='human' needs a display (DISPLAY or WAYLAND_DISPLAY); "
                                "use render_mode='rgb_array' for frames")
         import mujoco

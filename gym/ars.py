@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from . import _backend as B
+from .spaces import action_from_volts
 
 __all__ = ["ARSConfig", "LinearPolicy", "ars", "evaluate", "save_design"]
 
@@ -40,7 +41,8 @@ class ARSConfig:
 
 
 class LinearPolicy:
-    """``u = -K obs - ki x_I`` for a batch of parameter rows (see the module docstring)."""
+    """``u = -K obs - ki x_I`` for a batch of parameter rows (see the module docstring); the actions are
+    ``u / v_max`` (:func:`~ballbeam.gym.spaces.action_from_volts`), the env's normalised space."""
 
     def __init__(self, params: np.ndarray, v_max: float, dt_s: float, deadzone=None):
         self.p = np.atleast_2d(np.asarray(params, dtype=float))
@@ -56,7 +58,7 @@ class LinearPolicy:
         grow = (-ki * err) * sat > 0
         self.xi = np.where((sat != 0) & grow, self.xi, self.xi + self.dt_s * err)
         out = u_sat if self.deadzone is None else np.clip(self.deadzone(u_sat), -self.v_max, self.v_max)
-        return out[:, None]
+        return action_from_volts(out[:, None], self.v_max)
 
 
 def evaluate(venv, params: np.ndarray, seeds: list[int]) -> np.ndarray:

@@ -14,9 +14,10 @@ import math
 import numpy as np
 
 from . import _backend as B
+from ._render import render_modes
 from .episode import draw_episode, reference_at, reward, termination_cost
 from .options import EnvOptions, options_from_kwargs
-from .spaces import action_space, observation_space
+from .spaces import action_space, action_volts, observation_space
 
 try:
     import gymnasium as gym
@@ -50,9 +51,11 @@ class BallBeamEnv(gym.Env):
         self.options, self.rig_spec, self.inner_dt_s = o, spec, dt
         self.ticks_per_step, self.max_steps = o.steps(dt)
         self.render_mode = render_mode
-        self.metadata = {**type(self).metadata, "render_fps": round(1.0 / o.env_step_s)}
-        self.v_max = float(spec.motor_voltage_limit_V)
-        self.action_space = action_space(self.v_max)
+        # "human" only where a display can be opened (the class declares what the env can do anywhere)
+        self.metadata = {**type(self).metadata, "render_modes": render_modes(type(self).metadata["render_modes"]),
+                         "render_fps": round(1.0 / o.env_step_s)}
+        self.v_max = float(spec.motor_voltage_limit_V)      # the action's scale: volts = action * v_max
+        self.action_space = action_space()
         self.observation_space = observation_space(spec, dt)
         self.twin = B.ScalarTwin(spec, dt, friction=o.friction, inductance=o.inductance, noise=o.noise)
         self.physics_step_s = float(self.twin.model.opt.timestep)
@@ -82,7 +85,7 @@ class BallBeamEnv(gym.Env):
         return self._obs.copy(), self._info()
 
     def step(self, action):
-        a = float(np.asarray(action, dtype=np.float64).reshape(-1)[0])
+        a = float(action_volts(action, self.v_max).reshape(-1)[0])          # volts
         o, tw = self.options, self.twin
         beam = False
         lim = self.theta_limit_rad

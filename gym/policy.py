@@ -17,6 +17,11 @@ resampled. The controller's reset follows the env's: the policy resets it whenev
 is at its first sample. Dead-zone compensation is on where the env's plant has the motor's
 friction (as ``--deadzone-comp auto``).
 
+The action is the controller's volts over the env's scale ``v_max``
+(:func:`~ballbeam.gym.spaces.action_from_volts`), in float64 rather than the space's float32, so that
+the env applies the controller's volts to the last place (a float32 action would move them by up to
+7e-7 V, enough to flip a 12-bit output code now and then and part the env from ``simulate``).
+
 For a vector env the policy holds one controller per sub-env (the scalar objects; the
 batched controller of ``control.batch`` would be the fast path).
 """
@@ -26,6 +31,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import _backend as B
+from .spaces import action_from_volts
 
 __all__ = ["ControllerPolicy", "policy_from_controller"]
 
@@ -54,14 +60,14 @@ class ControllerPolicy:
             c = self.controllers[0]
             if u.sample_index == 0:
                 c.reset()
-            return np.array([c.step(float(obs[0]), float(obs[2]), float(u.reference_m))])
+            return action_from_volts([c.step(float(obs[0]), float(obs[2]), float(u.reference_m))], u.v_max)
         obs = np.asarray(obs)
         out = np.empty((len(self.controllers), 1))
         for i, c in enumerate(self.controllers):
             if u.sample_index[i] == 0:
                 c.reset()
             out[i, 0] = c.step(float(obs[i, 0]), float(obs[i, 2]), float(u.reference_m[i]))
-        return out
+        return action_from_volts(out, u.v_max)
 
 
 def policy_from_controller(name_or_design, env, *, deadzone_comp: bool | None = None,

@@ -33,7 +33,7 @@ import numpy as np
 from . import _backend as B
 from .episode import draw_episode, reference_at, reward, termination_cost
 from .options import EnvOptions, options_from_kwargs
-from .spaces import action_space, observation_space
+from .spaces import action_space, action_volts, observation_space
 
 try:
     import gymnasium as gym
@@ -136,7 +136,7 @@ class BallBeamRigEnv(gym.Env):
         self.render_mode = render_mode
         self.metadata = {**type(self).metadata, "render_fps": round(1.0 / o.env_step_s)}
         self.v_max = float(spec.motor_voltage_limit_V)
-        self.action_space = action_space(self.v_max)
+        self.action_space = action_space()
         self.observation_space = observation_space(spec, dt)
         self.travel_m = float(spec.limits.ball_travel_m)
         self.place_ball = place_ball if place_ball is not None else _prompt_place_ball
@@ -223,7 +223,7 @@ class BallBeamRigEnv(gym.Env):
 
     # --- step -------------------------------------------------------------------------------
     def step(self, action):
-        a = float(np.asarray(action, dtype=np.float64).reshape(-1)[0])
+        a = float(action_volts(action, self.v_max).reshape(-1)[0])
         o, link = self.options, self.link
         obs = self._last
         ref = self.reference_m

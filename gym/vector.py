@@ -24,7 +24,7 @@ from gymnasium.vector.utils import batch_space
 from . import _backend as B
 from .episode import draw_episode, reference_at, reward, termination_cost
 from .options import EnvOptions, options_from_kwargs
-from .spaces import action_space, observation_space
+from .spaces import action_space, action_volts, observation_space
 
 __all__ = ["BallBeamVectorEnv"]
 
@@ -60,8 +60,8 @@ class BallBeamVectorEnv(VectorEnv):
             raise ValueError("num_envs must be at least 1")
         self.options, self.rig_spec, self.inner_dt_s = o, spec, dt
         self.ticks_per_step, self.max_steps = o.steps(dt)
-        self.v_max = float(spec.motor_voltage_limit_V)
-        self.single_action_space = action_space(self.v_max)
+        self.v_max = float(spec.motor_voltage_limit_V)      # the action's scale: volts = action * v_max
+        self.single_action_space = action_space()
         self.single_observation_space = observation_space(spec, dt)
         self.action_space = batch_space(self.single_action_space, n)
         self.observation_space = batch_space(self.single_observation_space, n)
@@ -104,7 +104,7 @@ class BallBeamVectorEnv(VectorEnv):
 
     def step(self, actions):
         o = self.options
-        a = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, -1)[:, 0]
+        a = action_volts(actions, self.v_max).reshape(self.num_envs, -1)[:, 0]    # volts
         resetting = np.flatnonzero(self._autoreset)
         active = np.flatnonzero(~self._autoreset)
         if resetting.size:

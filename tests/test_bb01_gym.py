@@ -54,7 +54,7 @@ def test_twin_env_on_bb01_terminates_at_the_servo_limit(bb01):
     env.reset(seed=1)
     term, k = False, 0
     while not term and k < 500:
-        _, _, term, _, info = env.step([bb01.motor_voltage_limit_V])
+        _, _, term, _, info = env.step([1.0])          # the full 10 V
         k += 1
     assert term and info["stop"] in ("beam_limit", "end_stop")
     if info["stop"] == "beam_limit":

@@ -13,31 +13,69 @@ import ballbeam.gym as bg  # noqa: E402
 from ballbeam.gym import EnvOptions, Randomisation, policy_from_controller  # noqa: E402
 
 
+V_MAX = 24.0      # the action's scale on the thesis' rig: the board's 4.8 V limit x the amplifier's gain 5
+
+
 def _make(**kw):
     return gym.make(bg.ENV_ID, **kw)
 
 
-def test_check_env_passes():
+def _volts(*v):
+    """The action of motor volts ``v`` (the env's scale: volts = action * v_max)."""
+    return np.array(v) / V_MAX
+
+
+@pytest.mark.egl
+def test_check_env_passes_with_no_flag():
+    """Gymnasium's own checker, as a user runs it: every check, the render of each declared mode included
+    (rgb_array by EGL; "human" is declared only where a display can be opened), and no warning at all
+    (the float32 action space normalised to [-1, 1] draws none)."""
+    import warnings
+
     from gymnasium.utils.env_checker import check_env
-    env = _make(duration_s=1.0).unwrapped
-    check_env(env, skip_render_check=True)
+    why = _gl_problem()
+    if why:
+        pytest.skip(f"no offscreen OpenGL for the rgb_array check: {why}")
+    env = _make(duration_s=1.0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped)
+    assert not caught, [str(w.message) for w in caught]
+
+
+def test_check_env_passes_without_rendering():
+    from gymnasium.utils.env_checker import check_env
+    check_env(_make(duration_s=1.0).unwrapped, skip_render_check=True)
+
+
+def test_human_is_declared_only_where_a_display_can_be_opened(monkeypatch):
+    from ballbeam.gym.env import BallBeamEnv
+    assert "human" in BallBeamEnv.metadata["render_modes"]          # what the env can do, for gym.make
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    import sys
+    if sys.platform.startswith("linux"):
+        assert _make().unwrapped.metadata["render_modes"] == ["rgb_array"]
+    monkeypatch.setenv("DISPLAY", ":fake")
+    assert _make().unwrapped.metadata["render_modes"] == ["rgb_array", "human"]
 
 
 def test_spaces_and_info():
     env = _make()
-    assert env.action_space.shape == (1,) and env.observation_space.shape == (4,)
-    assert env.action_space.high[0] == pytest.approx(24.0)      # 4.8 V board limit x amplifier gain 5
+    assert env.action_space == gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+    assert env.observation_space.shape == (4,)
+    assert env.unwrapped.v_max == V_MAX                        # volts = action * v_max
     obs, info = env.reset(seed=0)
     assert env.observation_space.contains(obs)
     assert set(info) >= {"t_s", "x_true_m", "theta_true_rad", "board_V", "reference_m"}
-    obs, r, term, trunc, info = env.step(np.array([3.0]))
+    obs, r, term, trunc, info = env.step(_volts(3.0))
     assert info["t_s"] == pytest.approx(0.01)                    # default env step: ten 1 ms ticks
     assert info["reference_m"] == 0.2 and r < 0
 
 
 def test_same_seed_same_episode_and_other_seed_differs():
     kw = dict(reference="random_step", x0_range_m=0.1, randomisation={"friction": 0.2, "noise": 0.2}, duration_s=0.3)
-    acts = np.random.default_rng(0).uniform(-10, 10, (30, 1))
+    acts = np.random.default_rng(0).uniform(-10, 10, (30, 1)) / V_MAX
 
     def run(seed):
         env = _make(**kw)
@@ -75,19 +113,21 @@ def test_env_is_simulate_bit_for_bit(name):
     xs, xt, us = [obs[0]], [info["x_true_m"]], []
     for _ in range(1999):
         a = pol(obs)
-        us.append(a[0])
+        us.append(a[0] * V_MAX)            # the env's volts (gym/spaces.action_volts)
         obs, _, _, _, info = env.step(a)
         xs.append(obs[0])
         xt.append(info["x_true_m"])
     assert np.array_equal(xs, run.data["x"]) and np.array_equal(xt, run.data["x_true"])
-    assert np.array_equal(us, run.data["command_V"][:1999])
+    # the volts through the scale and back: within one unit in the last place, so the same output codes
+    u_sim = run.data["command_V"][:1999]
+    assert np.all(np.abs(np.array(us) - u_sim) <= np.spacing(np.abs(u_sim)))
 
 
 def test_computation_delay_is_the_undelayed_env_under_the_shifted_actions():
     """A delay of q periods between a sample and its output: the plant under actions a is the
     undelayed plant under q zeros then a (the command path is time-invariant from rest, so delaying
     its output is delaying its input; the input noise belongs to the period, not the command)."""
-    acts = np.random.default_rng(3).uniform(-15, 15, 300)
+    acts = np.random.default_rng(3).uniform(-15, 15, 300) / V_MAX
     for q in (1, 3, 5):
         delayed = _make(env_step_s=0.001, duration_s=0.3, randomisation={"delay_s": (q * 1e-3, q * 1e-3)}).unwrapped
         plain = _make(env_step_s=0.001, duration_s=0.3).unwrapped
@@ -147,7 +187,7 @@ def test_terminates_at_an_end_stop_with_the_cost_of_the_rest():
     env = _make(duration_s=20.0)
     env.reset(seed=0)
     for k in range(2000):
-        obs, r, term, trunc, info = env.step(np.array([24.0]))   # full tilt one way
+        obs, r, term, trunc, info = env.step(np.array([1.0]))    # full tilt one way
         if term:
             break
     assert term and not trunc and info["stop"] in ("end_stop", "beam_limit")
@@ -188,7 +228,7 @@ def test_render_rgb_array_frames():
     env.reset(seed=0)
     f0 = env.render()
     for _ in range(150):
-        env.step(np.array([-10.0]))
+        env.step(_volts(-10.0))
     f1 = env.render()
     env.close()
     assert f0.shape == (120, 160, 3) and f0.dtype == np.uint8
@@ -202,7 +242,7 @@ def test_render_human_opens_the_viewer():
         pytest.skip("no display")
     env = _make(render_mode="human")
     env.reset(seed=0)
-    env.step(np.array([1.0]))
+    env.step(_volts(1.0))
     assert env.unwrapped._viewer._v.is_running()
     env.close()
 
@@ -212,7 +252,7 @@ def test_reward_is_the_documented_tracking_cost(cost):
     env = _make(tracking_cost=cost, reference="square", reference_m=0.1, square_period_s=0.4)
     env.reset(seed=0)
     for a in (3.0, -7.0, 20.0, 0.0, -24.0) * 6:
-        obs, r, term, trunc, info = env.step(np.array([a]))
+        obs, r, term, trunc, info = env.step(_volts(a))
         e = (obs[0] - info["reference_m"]) / 0.1
         c = e * e if cost == "squared" else abs(e)
         assert r == pytest.approx(-0.01 * (c + 0.01 * (a / 24.0) ** 2), rel=1e-12)
@@ -261,7 +301,7 @@ def test_human_mode_poses_under_the_viewer_lock_in_real_time(monkeypatch):
     env.reset(seed=0)
     t0 = time.perf_counter()
     for _ in range(20):
-        env.step(np.array([-10.0]))
+        env.step(_volts(-10.0))
     wall = time.perf_counter() - t0
     env.close()
     ev = handles[0].events

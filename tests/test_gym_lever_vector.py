@@ -53,7 +53,7 @@ def test_vector_equals_gymnasiums_sync_vector_of_single_envs(kw):
     NEXT_STEP autoreset of every sub-env (each resets on its own when its episode ends)."""
     n = 3
     venv, sync = _pair(n, **kw)
-    acts = np.random.default_rng(4).uniform(-4.0, 4.0, (70, n, 1))
+    acts = np.random.default_rng(4).uniform(-0.4, 0.4, (70, n, 1))   # +-4 V of the 10 V scale
     d_obs, d_info, ended = _compare(venv, sync, acts, seed=7)
     assert d_obs == 0.0 and d_info == 0.0
     assert ended >= 2 * n            # two episodes of each went by: autoresets compared too
@@ -66,9 +66,8 @@ def test_one_sub_env_resets_alone_and_the_others_run_on():
     still the single envs', and only its step counter starts over."""
     n = 3
     venv, sync = _pair(n, duration_s=2.0, noise=False)
-    v_max = load_spec("bb01").motor_voltage_limit_V
     acts = np.zeros((60, n, 1))
-    acts[:, 1, 0] = v_max           # sub-env 1 only: full volts until the servo passes its limit
+    acts[:, 1, 0] = 1.0             # sub-env 1 only: full volts until the servo passes its limit
     vo, _ = venv.reset(seed=3)
     sync.reset(seed=3)
     u = venv.unwrapped
@@ -99,7 +98,7 @@ def test_theta_is_the_servo_angle_and_alpha_the_beam_angle():
     assert u.theta_limit_rad == load_spec("bb01").lever_arm.servo_angle_limit_rad
     venv.reset(seed=0)
     for _ in range(20):
-        _, _, _, _, info = venv.step(np.array([[2.0], [-2.0]]))
+        _, _, _, _, info = venv.step(np.array([[0.2], [-0.2]]))          # +-2 V
     th, al = info["theta_true_rad"], info["alpha_true_rad"]
     assert th[0] > 0.05 and th[1] < -0.05                   # the servo turned both ways
     ix = u.twin.ix

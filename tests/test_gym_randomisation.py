@@ -61,7 +61,7 @@ def test_a_drawn_asymmetric_friction_is_the_hinge_band_minus_c_neg_to_c_pos(spec
             # the compiled frictionloss is the spec's mean (%g keeps it): measured within 4e-16 relative
             assert loss - const == pytest.approx(cp, rel=1e-14) and loss + const == pytest.approx(cn, rel=1e-14)
             for _ in range(5):
-                env.step([3.0])         # the applied torque stays on while the env steps
+                env.step([3.0 / env.unwrapped.v_max])   # 3 V; the applied torque stays on while the env steps
     env.close()
 
 
@@ -95,7 +95,7 @@ def test_vector_env_applies_each_sub_envs_draw_as_the_single_env(spec, lever_wit
     so = [e.reset(seed=20 + i)[0] for i, e in enumerate(singles)]
     tw = venv.unwrapped.twin
     h = tw.draws.hinge_dof
-    acts = np.random.default_rng(0).uniform(-3.0, 3.0, (30, n, 1))
+    acts = np.random.default_rng(0).uniform(-3.0, 3.0, (30, n, 1)) / venv.unwrapped.v_max   # +-3 V
     for k in range(30):
         assert np.array_equal(vo, np.array(so)), k
         loss = tw.batch.expand("dof_frictionloss")[:, h]
@@ -114,7 +114,7 @@ def test_same_seed_same_episode_and_another_seed_another_draw():
     def episode(seed):
         obs, _ = env.reset(seed=seed)
         ep = env.unwrapped.episode
-        rows = [obs] + [env.step([2.0])[0] for _ in range(30)]
+        rows = [obs] + [env.step([2.0 / env.unwrapped.v_max])[0] for _ in range(30)]
         return ep, np.array(rows), _hinge(env)
 
     a, b, c = episode(5), episode(5), episode(6)
@@ -149,7 +149,7 @@ def test_quantisation_draws_the_family_and_the_readings_sit_on_its_grid(spec):
         gain, lsb_ai, lsb_ao = e.sensor_amplifier_gain * e.sensor_supply_V, 2 * e.board_ai_range_V / 2 ** adc, \
             2 * e.board_ao_range_V / 2 ** dac
         for _ in range(20):
-            obs, _, term, _, info = env.step([3.0 if seed % 2 else -3.0])
+            obs, _, term, _, info = env.step([(3.0 if seed % 2 else -3.0) / u.v_max])
             steps = obs[2] * cpr / (2 * np.pi)
             codes = (e.sensor_centre_fraction - obs[0] / s.beam.length_m) * gain / lsb_ai
             assert abs(steps - round(steps)) < 1e-6 and abs(codes - round(codes)) < 1e-6
@@ -227,7 +227,7 @@ def test_noise_levels_draw_the_noise_family_in_single_and_vector_envs():
     singles = [gym.make(bg.ENV_ID, **kw) for _ in range(n)]
     vo, _ = venv.reset(seed=11)
     so = [e.reset(seed=11 + i)[0] for i, e in enumerate(singles)]
-    acts = np.random.default_rng(0).uniform(-3, 3, size=(15, n, 1))
+    acts = np.random.default_rng(0).uniform(-3, 3, size=(15, n, 1)) / venv.unwrapped.v_max
     for k in range(15):
         assert np.array_equal(vo, np.array(so)), k
         vo, *_ = venv.step(acts[k])

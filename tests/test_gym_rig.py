@@ -38,14 +38,14 @@ def test_safety_stop_terminates_and_leaves_0_V_and_close_ends_at_0_V():
     env = _make(duration_s=20.0)
     env.reset(seed=0)
     for _ in range(2000):
-        obs, r, term, trunc, info = env.step(np.array([24.0]))
+        obs, r, term, trunc, info = env.step(np.array([1.0]))          # 24 V
         if term:
             break
     assert term and info["stop"] in ("ball_limit", "beam_limit") and not info["fault"]
     board = env.unwrapped.link.board
     assert board.board_V == 0.0                    # the safety layer wrote 0 V on the stop
     env.reset(seed=1)
-    env.step(np.array([8.0]))
+    env.step(np.array([8.0 / 24]))
     board = env.unwrapped.link.board
     assert board.board_V != 0.0
     env.close()
@@ -91,7 +91,7 @@ def test_a_quanser_board_asks_for_the_ball_is_watched_and_ends_at_0_V():
         assert placed == [0.0] and info["level"] and info["settled"]
         n0 = rig.names().count("watchdog_reload")
         for _ in range(3):
-            env.step(np.array([5.0]))
+            env.step(np.array([5.0 / 24]))
         assert rig.names().count("watchdog_reload") - n0 == 30     # every 1 ms period of three 10 ms steps
         assert any(abs(v) > 0.5 for v in rig.writes[-10:])          # 5 V at the motor is -1 V at the board
         env.close()
@@ -118,7 +118,7 @@ def test_log_path_writes_the_run_log_and_refuses_to_clobber(tmp_path):
     env = _make(log_path=str(log), duration_s=0.1)
     env.reset(seed=0)
     for _ in range(10):
-        env.step(np.array([2.0]))
+        env.step(np.array([2.0 / 24]))
     n = env.unwrapped.link.ticker.k
     env.close()
     meta, data = read_log(log)
@@ -147,14 +147,14 @@ VirtualBoard.close = lambda self: (out.write("close\n"), _c(self))[1]
 env = gym.make(bg.RIG_ENV_ID, board="virtual", duration_s=60.0)
 env.reset(seed=0)
 for _ in range(5):
-    env.step(np.array([6.0]))
+    env.step(np.array([6.0 / 24]))
 out.write("running\n")
 if sys.argv[2] == "between":
     os.kill(os.getpid(), signal.SIGTERM)       # while the program is not in step
 else:
     threading.Timer(0.05, os.kill, (os.getpid(), signal.SIGTERM)).start()
     for _ in range(100000):                     # in step nearly all the time
-        env.step(np.array([6.0]))
+        env.step(np.array([6.0 / 24]))
 out.write("not reached\n")
 """
 
@@ -208,7 +208,7 @@ def test_placing_the_ball_takes_as_long_as_it_takes_at_0_V_with_the_watchdog_off
         assert not rig.watchdog_expired and rig.watchdog_running
         names = rig.names()
         assert names.count("watchdog_start") == 2 and names.count("watchdog_stop") == 1
-        env.step(np.array([1.0]))
+        env.step(np.array([1.0 / 24]))
         env.close()
         assert rig.writes[-1] == 0.0 and rig.names()[-1] == "close"
     finally:

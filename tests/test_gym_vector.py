@@ -29,7 +29,7 @@ def _pair(n, **kw):
 def test_vector_equals_single_envs_bit_for_bit(kw):
     n, steps = 3, 100
     venv, singles = _pair(n, **kw)
-    acts = np.random.default_rng(1).uniform(-12, 12, (steps, n, 1))
+    acts = np.random.default_rng(1).uniform(-0.5, 0.5, (steps, n, 1))    # +-12 V of the 24 V scale
     vo, vi = venv.reset(seed=10)
     so = np.array([e.reset(seed=10 + i)[0] for i, e in enumerate(singles)])
     assert np.array_equal(vo, so)
@@ -69,7 +69,7 @@ def test_vector_equals_single_at_two_physics_steps_a_period(tmp_path):
     venv, singles = _pair(3, **kw)
     n = round(2e-3 / singles[0].physics_step_s)
     assert n >= 2 and venv.unwrapped.twin.nsub == n and singles[0].twin.substeps == n
-    acts = np.random.default_rng(2).uniform(-12, 12, (30, 3, 1))
+    acts = np.random.default_rng(2).uniform(-0.5, 0.5, (30, 3, 1))
     for seed in range(20, 60, 3):   # a seed whose draws include more than a period, not a whole number of them
         so = np.array([e.reset(seed=seed + i)[0] for i, e in enumerate(singles)])
         delays = [e.episode.delay_steps for e in singles]
