@@ -106,9 +106,10 @@
   <tendon>
     <!-- the ball's rolling resistance on the wires (ball.rolling_resistance_coefficient 0.001): a Coulomb force
          c_rr M g = 0.000320518206 N along the beam on the ball's centre, its reaction on the beam, as the tendon's frictionloss
-         (a constraint: it holds the ball at rest below it); the same deadbeat solreffriction and impedance as the hinge -->
+         (a constraint: it holds the ball at rest below it); the same deadbeat solreffriction and impedance as the hinge;
+         helper geometry, not on the rig: group 5 (hidden by default, as the helper sites), so no camera draws it -->
     <spatial name="rolling_resistance" frictionloss="0.000320518206" solreffriction="0.002 1"
-             solimpfriction="0.9999 0.9999 0.001 0.5 2">
+             solimpfriction="0.9999 0.9999 0.001 0.5 2" group="5">
       <site site="rolling_anchor"/>
       <site site="ball_centre"/>
     </spatial>

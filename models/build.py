@@ -417,9 +417,10 @@ def build_mjcf(spec: RigSpec, *, friction: bool = True) -> tuple[str, dict[str, 
   <tendon>
     <!-- the ball's rolling resistance on the wires (ball.rolling_resistance_coefficient{' ' + _g(c_rr) if friction else ', off'}): a Coulomb force
          c_rr M g = {_g(f_rr)} N along the beam on the ball's centre, its reaction on the beam, as the tendon's frictionloss
-         (a constraint: it holds the ball at rest below it); the same deadbeat solreffriction and impedance as the hinge -->
+         (a constraint: it holds the ball at rest below it); the same deadbeat solreffriction and impedance as the hinge;
+         helper geometry, not on the rig: group 5 (hidden by default, as the helper sites), so no camera draws it -->
     <spatial name="rolling_resistance" frictionloss="{_g(f_rr)}" solreffriction="{_v(*friction_solref(TIMESTEP_S))}"
-             solimpfriction="{_v(*FRICTION_SOLIMP)}">
+             solimpfriction="{_v(*FRICTION_SOLIMP)}" group="5">
       <site site="rolling_anchor"/>
       <site site="ball_centre"/>
     </spatial>

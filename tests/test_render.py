@@ -174,20 +174,106 @@ def test_consecutive_frames_differ_where_the_ball_moves(tmp_path, ideal_run, sce
 
 @pytest.mark.egl
 @pytest.mark.skipif(bool(_GL), reason=f"no offscreen OpenGL: {_GL}")
-def test_side_by_side_halves_are_the_single_renders(scene_model):
+def test_side_by_side_halves_are_the_single_renders_with_the_whole_frames_field(scene_model):
+    """Each half of a two-run frame is the single render of its run at the half's size, the camera's
+    vertical field widened so that the half shows the horizontal field of a whole frame:
+    tan(fovy' / 2) = 2 tan(fovy / 2)."""
+    import copy
+    import math
+
+    import mujoco
     a = R.Trajectory(t=[0.0, 1.0], x=0.2, theta=-0.05, reference=0.1, u=0.0)
     b = R.Trajectory(t=[0.0, 1.0], x=-0.2, theta=0.05, reference=-0.1, u=0.0)
 
-    def first(trs, size):
-        gen = R.render_frames(trs, scene_model, size=size, fps=2.0, readout=False)
+    def first(model, trs, size):
+        gen = R.render_frames(trs, model, size=size, fps=2.0, readout=False)
         f = next(gen).copy()
         gen.close()
         return f.astype(np.int16)
 
-    both, fa, fb = first([a, b], (192, 96)), first([a], (96, 96)), first([b], (96, 96))
+    wide = copy.deepcopy(scene_model)
+    cid = mujoco.mj_name2id(wide, mujoco.mjtObj.mjOBJ_CAMERA, "three_quarter")
+    fovy = float(scene_model.cam_fovy[cid])
+    wide.cam_fovy[cid] = math.degrees(2 * math.atan(2 * math.tan(math.radians(fovy) / 2)))
+    both = first(scene_model, [a, b], (192, 96))
+    fa, fb = first(wide, [a], (96, 96)), first(wide, [b], (96, 96))
     assert np.abs(both[:, :96] - fa).max() <= 2
     assert np.abs(both[:, 96:] - fb).max() <= 2
     assert np.abs(fa - fb).mean() > 1                  # and the two runs do look different
+    assert float(scene_model.cam_fovy[cid]) == fovy    # the model's own field is put back
+
+
+def _segments(r: "R.OffscreenRenderer", panels, camera):
+    """(object type, object id) of every pixel of a frame, by MuJoCo's segmentation rendering (each
+    scene geom drawn in the colour of its index + 1; -1 for the background)."""
+    import mujoco
+    flags = r._scn.flags
+    flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = 1
+    try:
+        img = r.render(panels, camera).astype(np.int64)
+    finally:
+        flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = 0
+    seg = img[..., 0] + (img[..., 1] << 8) + (img[..., 2] << 16) - 1
+    geoms = r._scn.geoms[:r._scn.ngeom]
+    table = np.array([(g.objtype, g.objid) for g in geoms] + [(-1, -1)])
+    return table[np.where((seg >= 0) & (seg < len(geoms)), seg, -1)]
+
+
+def test_no_helper_geometry_is_in_the_scene(spec):
+    """The rolling-resistance tendon (anchor 1 m from the pivot, past the beam's -x end) and the
+    helper sites are in no rendered scene: mjv_updateScene with the default options, as the video,
+    the Gymnasium frames and the viewer use them, adds none of them; shown on purpose, it would."""
+    import mujoco
+
+    from ballbeam.models.model import load_model
+    from ballbeam.models.spec import load_spec
+
+    for s in (spec, load_spec("bb01")):
+        m = load_model(s, scene=True)
+        d = mujoco.MjData(m)
+        mujoco.mj_forward(m, d)
+        scn, opt, cam = mujoco.MjvScene(m, maxgeom=2000), mujoco.MjvOption(), mujoco.MjvCamera()
+        mujoco.mjv_updateScene(m, d, opt, None, cam, mujoco.mjtCatBit.mjCAT_ALL, scn)
+        kinds = {g.objtype for g in scn.geoms[:scn.ngeom]}
+        assert kinds <= {mujoco.mjtObj.mjOBJ_GEOM}, (s.source, kinds)
+        if m.ntendon:                     # the positive control: the tendon's group shown
+            opt.tendongroup[:] = 1
+            mujoco.mjv_updateScene(m, d, opt, None, cam, mujoco.mjtCatBit.mjCAT_ALL, scn)
+            assert mujoco.mjtObj.mjOBJ_TENDON in {g.objtype for g in scn.geoms[:scn.ngeom]}
+
+
+@pytest.mark.egl
+@pytest.mark.skipif(bool(_GL), reason=f"no offscreen OpenGL: {_GL}")
+def test_every_camera_draws_only_the_rig_and_the_whole_beam(spec):
+    """Every pixel of a frame from every camera is a geom of the rig or its scene (no tendon line, no
+    site), and the beam is not cut off, in a whole frame or in either half of a two-run frame (no beam
+    pixel on a panel's left or right edge). The check can fail: with the tendon's group shown, its line
+    beyond the beam's end is found."""
+    import mujoco
+
+    from ballbeam.models.model import indices, load_model
+
+    m = load_model(spec, scene=True)
+    beam_geoms = set(np.flatnonzero(m.geom_bodyid == indices(m).beam_body).tolist())
+    p = {"t": 0.0, "x": 0.0, "theta": 0.02, "reference": 0.1, "u": 0.0}
+    W, H = 320, 180
+    with R.OffscreenRenderer(m, W, H, readout=False) as r:
+        for cam in R.CAMERAS:
+            seg = _segments(r, [p], cam)
+            kinds = set(np.unique(seg[..., 0]).tolist())
+            assert kinds <= {-1, int(mujoco.mjtObj.mjOBJ_GEOM)}, (cam, kinds)
+        for cam in ("three_quarter", "front", "top"):     # the cameras that show the whole rig
+            for n in (1, 2):
+                seg = _segments(r, [p] * n, cam)
+                beam = (seg[..., 0] == mujoco.mjtObj.mjOBJ_GEOM) & np.isin(seg[..., 1], list(beam_geoms))
+                edges = [round(i * W / n) for i in range(n + 1)]
+                for a, b in zip(edges[:-1], edges[1:]):
+                    half = beam[:, a:b]
+                    assert half.sum() > 50, (cam, n)
+                    assert not half[:, :2].any() and not half[:, -2:].any(), (cam, n, "the beam is cut off")
+        m.tendon_group[:] = 0                            # shown on purpose: the check sees it
+        seg = _segments(r, [p], "front")
+        assert np.count_nonzero(seg[..., 0] == mujoco.mjtObj.mjOBJ_TENDON) > 20
 
 
 @pytest.mark.egl

@@ -58,7 +58,7 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
                    help="with --stereo: distance between the eyes (default 0.063 m, the mean adult "
                         "interpupillary distance; the scene is at true scale)")
     v.add_argument("--no-progress", action="store_true",
-                   help="no progress bar (it is drawn on stderr only when stderr is a terminal)")
+                   help="no progress on stderr (a bar on a terminal, else a line every 5 s)")
     v.add_argument("--log", action="append", metavar="RUN.csv",
                    help="render this run log (a rig's or the twin's) instead of simulating; twice: side by side")
     v.add_argument("--compare", metavar="PRESET_OR_FILE",
@@ -86,7 +86,7 @@ def run(args) -> int:
         raise UserError("--log takes one run log, or two to show side by side")
     from ballbeam.twin.render import STEREO_IPD_M, stereo_name
 
-    from ._progress import stderr_is_terminal
+    from ._progress import progress_bar
 
     if args.ipd is not None and not args.stereo:
         raise UserError("--ipd is for --stereo")
@@ -120,9 +120,10 @@ def run(args) -> int:
         else:
             trs = _simulate(args, spec)
         sim_s = time.perf_counter() - t0
-        res = render_video(trs, output, model=model, camera=args.camera, size=(w, h), fps=args.fps,
-                           quality=args.quality, readout=not args.no_readout,
-                           progress=not args.no_progress and stderr_is_terminal(), stereo_ipd_m=ipd)
+        with progress_bar(f"render {os.path.basename(str(output))}", unit="frame",
+                          enabled=not args.no_progress) as bar:
+            res = render_video(trs, output, model=model, camera=args.camera, size=(w, h), fps=args.fps,
+                               quality=args.quality, readout=not args.no_readout, progress=bar, stereo_ipd_m=ipd)
     except RenderError as exc:
         raise UserError(str(exc)) from None
     what = "log" if args.log else "simulation"

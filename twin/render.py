@@ -14,7 +14,7 @@ modules, one concern each:
    with ``stereo`` each panel is a side-by-side stereo pair made by MuJoCo itself
    (``mjvScene.stereo = mjSTEREO_SIDEBYSIDE``, :data:`STEREO_IPD_M` between the eyes);
    :func:`render_video` pipes the frames to ffmpeg (the binary in imageio-ffmpeg's wheel), which
-   writes H.264 in yuv420p (plays everywhere), with a progress bar on the terminal.
+   writes H.264 in yuv420p (plays everywhere), reporting each frame to a ``progress(done, total)`` callable.
 
 The pose is rebuilt from ``(x, theta)`` for every source (twin run or rig log) the same way:
 ball resting in its contacts on the beam, rolling without slip. The ball's spin is not shown
@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator, Sequence
@@ -262,6 +263,40 @@ class OffscreenRenderer:
         if self.stereo and n != 1:
             raise RenderError("side-by-side stereo shows one run, not several side by side")
         edges = [round(i * self.width / n) for i in range(n + 1)]
+        with self._panel_field(camera, n):
+            self._render_panels(panels, edges, labels)
+        full = mj.MjrRect(0, 0, self.width, self.height)
+        mj.mjr_readPixels(self._buf, None, full, self._con)
+        self._buf[:] = self._buf[::-1]    # OpenGL's rows run bottom up
+        return self._buf
+
+    @contextmanager
+    def _panel_field(self, camera: str, n: int):
+        """Side by side, each of ``n`` panels is 1/n of the frame's width at its full height: the camera's
+        vertical field of view is widened for them so that a panel shows the horizontal field the camera
+        shows in a whole frame (the whole beam, end to end), and put back afterwards."""
+        if n == 1:
+            yield
+            return
+        cid = self.camera_id(camera)
+        vis = self.model.vis.global_
+        old = float(self.model.cam_fovy[cid]) if cid >= 0 else float(vis.fovy)
+        half = math.atan(math.tan(math.radians(old) / 2) * n)     # tan(fov/2) scales with the aspect's 1/n
+        new = math.degrees(2 * half)
+        if cid >= 0:
+            self.model.cam_fovy[cid] = new
+        else:
+            vis.fovy = new
+        try:
+            yield
+        finally:
+            if cid >= 0:
+                self.model.cam_fovy[cid] = old
+            else:
+                vis.fovy = old
+
+    def _render_panels(self, panels, edges, labels) -> None:
+        mj = self._mj
         for i, p in enumerate(panels):
             d = self._data(i)
             self.pose(d, p["x"], p["theta"], p["reference"], p["u"])
@@ -279,10 +314,6 @@ class OffscreenRenderer:
                 if i < len(labels) and labels[i]:
                     mj.mjr_overlay(mj.mjtFont.mjFONT_NORMAL, mj.mjtGridPos.mjGRID_BOTTOMLEFT, r, labels[i], "",
                                    self._con)
-        full = mj.MjrRect(0, 0, self.width, self.height)
-        mj.mjr_readPixels(self._buf, None, full, self._con)
-        self._buf[:] = self._buf[::-1]    # OpenGL's rows run bottom up
-        return self._buf
 
     def close(self) -> None:
         """Free the OpenGL resources (also on garbage collection)."""
@@ -396,7 +427,7 @@ def render_frames(trajectories: Sequence[Trajectory], model, *, camera: str = "t
 
 def render_video(trajectories: Trajectory | Sequence[Trajectory], path: str | Path, *, model=None, spec=None,
                  camera: str = "three_quarter", size: tuple[int, int] = (1280, 720), fps: float = 30.0,
-                 quality: str | Quality = "fast", readout: bool = True, progress: bool = True,
+                 quality: str | Quality = "fast", readout: bool = True, progress=None,
                  crf: int = 20, duration_s: float | None = None, stereo_ipd_m: float | None = None) -> RenderResult:
     """Render trajectories to an H.264 MP4 (yuv420p) with imageio-ffmpeg's ffmpeg.
 
@@ -412,8 +443,9 @@ def render_video(trajectories: Trajectory | Sequence[Trajectory], path: str | Pa
         The rig spec of the default model (default: the bundled spec).
     camera, size, fps, quality, readout
         As :func:`render_frames`. ``size`` is the whole frame (width, height) in pixels.
-    progress : bool
-        A tqdm progress bar on stderr.
+    progress : callable, optional
+        ``progress(done, total)`` after every frame written (frames); the command line's is a bar on a
+        terminal and a line every few seconds off one.
     crf : int
         x264's constant rate factor (0-51, lower is better and bigger; 20 looks clean).
     stereo_ipd_m : float, optional
@@ -435,7 +467,6 @@ def render_video(trajectories: Trajectory | Sequence[Trajectory], path: str | Pa
         No offscreen OpenGL, a bad size, camera or frame rate, or ffmpeg failing.
     """
     import imageio_ffmpeg
-    from tqdm import tqdm
 
     trs = [trajectories] if isinstance(trajectories, Trajectory) else list(trajectories)
     if model is None:
@@ -461,17 +492,17 @@ def render_video(trajectories: Trajectory | Sequence[Trajectory], path: str | Pa
     writer = imageio_ffmpeg.write_frames(
         str(tmp), (w, h), fps=float(fps), codec="libx264", pix_fmt_out="yuv420p", quality=None,
         macro_block_size=2, ffmpeg_log_level="error", output_params=params)
-    bar = tqdm(total=n, unit="frame", desc=f"rendering {out.name}", disable=not progress, leave=True)
+    report = progress or (lambda done, total: None)      # None or False: no report
     count = 0
     try:
         writer.send(None)
         writer.send(first)
         count = 1
-        bar.update(1)
+        report(count, n)
         for frame in frames:
             writer.send(frame)
             count += 1
-            bar.update(1)
+            report(count, n)
         writer.close()
     except (OSError, RuntimeError) as exc:
         frames.close()
@@ -488,8 +519,6 @@ def render_video(trajectories: Trajectory | Sequence[Trajectory], path: str | Pa
         writer.close()
         tmp.unlink(missing_ok=True)
         raise
-    finally:
-        bar.close()
     if mkv_first:
         tmp = _remux_with_st3d(tmp, out)
     tmp.replace(out)
