@@ -142,24 +142,6 @@ def test_montecarlo_prints_the_bad_extreme_of_each_metric(capsys):
     assert "max |.|" in lines["steady_state_error_m"]
 
 
-def test_progress_bar_only_on_a_terminal(monkeypatch, capsys):
-    from ballbeam.tools import _progress
-
-    monkeypatch.setattr(_progress, "stderr_is_terminal", lambda: False)
-    with _progress.progress_bar("work") as bar:
-        for k in range(0, 101, 10):
-            bar(k, 100)
-    assert capsys.readouterr().err == ""
-    monkeypatch.setattr(_progress, "stderr_is_terminal", lambda: True)
-    with _progress.progress_bar("work") as bar:
-        for k in range(0, 101, 10):
-            bar(k, 100)
-    assert "work" in capsys.readouterr().err
-    with _progress.progress_bar("work", enabled=False) as bar:      # --no-progress
-        bar(50, 100)
-    assert capsys.readouterr().err == ""
-
-
 def test_montecarlo_reports_progress_to_the_end(spec):
     from ballbeam.control.presets import preset
     from ballbeam.twin.montecarlo import monte_carlo

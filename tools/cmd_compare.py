@@ -23,6 +23,8 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
                         "(default models.build.DEFAULT_PHYSICS_DT_S)")
     p.add_argument("--out", metavar="DIR", help="write compare.md, compare.json and one plot per design there")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress on stderr (a bar on a terminal, else a line every 5 s)")
     add_spec_arg(p)
     return p
 
@@ -49,7 +51,10 @@ def run(args) -> int:
     spec = load_spec(args.spec)
     dt = check_spec_rate(spec, None, args.duration, copies=len(designs) * len(plants))
     h = physics_dt(args.physics_dt, dt)
-    c = compare(spec, designs=designs, plants=plants, duration_s=args.duration, seed=args.seed, physics_dt_s=h)
+    from ._progress import progress_bar
+    with progress_bar("compare", unit="run", enabled=not args.no_progress) as bar:
+        c = compare(spec, designs=designs, plants=plants, duration_s=args.duration, seed=args.seed, physics_dt_s=h,
+                    progress=bar)
     md = table_markdown(c.rows)
     obj = {"rows": c.rows, "thesis": {k: {"structure": v[0], "simulation": v[1], "experiment": v[2]}
                                       for k, v in THESIS_RESULTS.items() if k in designs},

@@ -19,7 +19,10 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
                    help="a thesis preset (default 4.6) or a linear design JSON (state feedback or observer, e.g. "
                         "examples/ars_design.json); a lever-arm spec (bb01): lqr (its default), lqr-ee222 or "
                         "its design JSON of 'ballbeam design --spec bb01 --save'")
-    p.add_argument("--nsim", type=int, default=1000, help="number of perturbed twins")
+    p.add_argument("--nsim", type=int, default=100,
+                   help="number of perturbed twins (default 100: about 1.5 min on the 2-core development machine "
+                        "at the default 0.25 ms physics step and 20 s, about 1.7 CPU-s a twin; --nsim 1000: about "
+                        "15 min; --physics-dt 0.001 about halves it)")
     p.add_argument("--duration", type=float, default=20.0, help="run length (s)")
     p.add_argument("--reference", type=float, default=None,
                    help="reference step (m) (default 0.2; on a lever-arm spec 0.1, about half its 0.19 m travel)")
@@ -43,7 +46,7 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
                    help="print the summary as one JSON object: the perturbation, the fractions settled and off the "
                         "beam, and per metric the median, 5 and 95 %% points, maximum and bad extreme (worst)")
     p.add_argument("--no-progress", action="store_true",
-                   help="no progress bar (it is drawn on stderr only when stderr is a terminal)")
+                   help="no progress on stderr (a bar on a terminal, else a line every 5 s)")
     add_spec_arg(p)
     return p
 

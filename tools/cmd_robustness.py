@@ -41,7 +41,8 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="write into a non-empty --out (default: refuse)")
     p.add_argument("--no-plots", action="store_true", help="skip the box plots")
     p.add_argument("--json", action="store_true", help="print one JSON object (wall_time_s, engine, leaderboard)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar (drawn only on a terminal)")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress on stderr (a bar on a terminal, else a line every 5 s)")
     from ._args import add_spec_arg
     add_spec_arg(p)
     return p

@@ -18,6 +18,8 @@ def add_parser(subparsers, name: str) -> argparse.ArgumentParser:
                         "(default: the twin's default, models.build.DEFAULT_PHYSICS_DT_S)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="FILE", default=None, help="write a PNG of the errors and responses")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress on stderr (a bar on a terminal, else a line every 5 s)")
     return p
 
 
@@ -44,7 +46,10 @@ def run(args) -> int:
         raise UserError(f"--preset must be a state-feedback preset ({', '.join(sf)}), got {args.preset!r}")
     from ._validate import check_spec_rate, physics_dt
     h = physics_dt(args.physics_dt, check_spec_rate(spec))
-    rep = validate.report(spec, preset_name=args.preset, with_traces=bool(args.plot), physics_dt_s=h)
+    from ._progress import progress_bar
+    with progress_bar("validate-linearisation", unit="part", enabled=not args.no_progress) as bar:
+        rep = validate.report(spec, preset_name=args.preset, with_traces=bool(args.plot), physics_dt_s=h,
+                              progress=bar)
     if args.plot:
         from pathlib import Path
         Path(args.plot).parent.mkdir(parents=True, exist_ok=True)   # checked creatable by check_args

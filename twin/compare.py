@@ -123,8 +123,12 @@ def conditions(spec: RigSpec, plant: str) -> tuple[Chain, float, bool]:
 
 
 def compare(spec: RigSpec, *, designs=tuple(CH4_DESIGNS), plants=PLANTS, duration_s: float = 20.0,
-            seed: int = 0, dt_s: float | None = None, physics_dt_s: float | None = None) -> Comparison:
-    """Run every design on every plant; return the table rows, the runs and a summary."""
+            seed: int = 0, dt_s: float | None = None, physics_dt_s: float | None = None,
+            progress=None) -> Comparison:
+    """Run every design on every plant; return the table rows, the runs and a summary.
+
+    ``progress(done, total)`` after each run (``total`` = designs x plants).
+    """
     dt = dt_s if dt_s is not None else 1.0 / spec.sampling.control_rate_Hz
     rows, runs = [], {}
     comp = DeadZoneCompensator(polarity=spec.motor_friction.polarity)
@@ -142,6 +146,8 @@ def compare(spec: RigSpec, *, designs=tuple(CH4_DESIGNS), plants=PLANTS, duratio
             row["rocks"] = rocks(r)
             row["flags"] = flags(row, r)
             rows.append(row)
+            if progress is not None:
+                progress(len(rows), len(designs) * len(plants))
     return Comparison(rows=rows, runs=runs, summary=summarise(rows))
 
 

@@ -86,7 +86,7 @@ def _draw(rng: np.random.Generator, n: int, rel: float) -> np.ndarray:
     return 1.0 + rel * np.clip(rng.standard_normal(n), -3.0, 3.0)
 
 
-def monte_carlo(spec: RigSpec, design: Design | str, *, nsim: int = 1000, duration_s: float = 20.0,
+def monte_carlo(spec: RigSpec, design: Design | str, *, nsim: int = 100, duration_s: float = 20.0,
                 reference_m: float = 0.2, perturbation: Perturbation = Perturbation(), seed: int = 0,
                 nthread: int = 0, deadzone_comp: bool = True, noise: bool = True, friction: bool = True,
                 record_every: int = 10, dt_s: float | None = None, physics_dt_s: float | None = None,

@@ -360,12 +360,13 @@ def _closed_loop(model, ix, sink, design, A, B, amp, duration):
 
 def amplitude_sweep(spec: RigSpec | None = None, *, amplitudes_deg=AMPLITUDES_DEG, preset_name: str = "5.3.1",
                     x_window_m: float = 0.25, closed_loop_s: float = 4.0,
-                    lin: Linearisation | None = None) -> dict:
+                    lin: Linearisation | None = None, progress=None) -> dict:
     """The open- and closed-loop sweeps (see the module docstring). Traces are included.
 
     With ``lin`` (the MuJoCo model's own linearisation) the closed loop is also set against
     the linear closed loop of ``lin.A, lin.B`` (``closed_loop_error_vs_mujoco_linear``): that
-    isolates the nonlinearity from the entries the analytic model lacks.
+    isolates the nonlinearity from the entries the analytic model lacks. ``progress(k)`` is called with
+    the number of amplitudes done after each.
     """
     from ballbeam.control.presets import preset
 
@@ -392,6 +393,8 @@ def amplitude_sweep(spec: RigSpec | None = None, *, amplitudes_deg=AMPLITUDES_DE
             "closed_loop_theta_error": _nrms(th_c, thl_c),
             "_traces": {"open": (t_o, x_o, xl_o), "closed": (t_c, x_c, xl_c, th_c, thl_c)},
         })
+        if progress is not None:
+            progress(len(rows))
 
     def first_past(key):
         for r in rows:
@@ -407,8 +410,9 @@ def amplitude_sweep(spec: RigSpec | None = None, *, amplitudes_deg=AMPLITUDES_DE
 
 
 def report(spec: RigSpec | None = None, *, preset_name: str = "5.3.1", with_traces: bool = False,
-           physics_dt_s: float | None = None) -> dict:
-    """Everything ``validate-linearisation`` prints: a JSON-ready dict.
+           physics_dt_s: float | None = None, progress=None) -> dict:
+    """Everything ``validate-linearisation`` prints: a JSON-ready dict; ``progress(done, total)`` after each
+    part (the linearisation, each amplitude of the sweep, the linearisation as run).
 
     Keys: ``A_mujoco``, ``B_mujoco``, ``A_linear``, ``B_linear`` (physical sign),
     ``A_thesis``, ``B_thesis``, ``relative_error`` / ``relative_error_thesis`` (``A`` and ``B``,
@@ -421,11 +425,16 @@ def report(spec: RigSpec | None = None, *, preset_name: str = "5.3.1", with_trac
     """
     spec = load_spec() if spec is None else spec
     t0 = time.perf_counter()
+    total = len(AMPLITUDES_DEG) + 2
+    report_ = progress if progress is not None else (lambda done, n: None)
+    report_(0, total)
     lin = linearise(spec)
+    report_(1, total)
     A_p, B_p, _, _ = matrices(spec, PHYSICAL)
     A_t, B_t, _, _ = matrices(spec, THESIS_CH4)
-    sweep = amplitude_sweep(spec, preset_name=preset_name, lin=lin)
+    sweep = amplitude_sweep(spec, preset_name=preset_name, lin=lin, progress=lambda k: report_(1 + k, total))
     run = linearise_as_run(spec, physics_dt_s=physics_dt_s)
+    report_(total, total)
     err_run = {"A": significant_errors(run.A, lin.A), "B": significant_errors(run.B, lin.B)}
 
     def js(M):
