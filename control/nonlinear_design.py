@@ -359,6 +359,56 @@ def design_from_args(args):
         raise DesignError(f"{st}: {exc}") from None
 
 
+def _vec(v) -> str:
+    return "[" + ", ".join(f"{float(x):.5g}" for x in v) + "]"
+
+
+def _diag(v) -> str:
+    return "diag(" + ", ".join(f"{float(x):g}" for x in v) + ")"
+
+
+def design_text(d, desc: dict, dt_s: float) -> list[str]:
+    """The lines ``ballbeam design`` prints for one of the three structures: what the controller does, with
+    its numbers and units (``desc`` is :func:`make_nonlinear_controller`'s description)."""
+    lim = f"|u| <= {desc['u_limit_V']:g} V at the motor (the board's limit x the amplifier's gain)"
+    if d.structure == "mpc":
+        period = 1.0 / desc["mpc_rate_Hz"]
+        tl = "no time limit" if d.time_limit_s is None else f"at most {1e3 * d.time_limit_s:g} ms"
+        return [
+            f"design mpc: linear MPC on the physical model, ZOH at {desc['mpc_rate_Hz']:g} Hz, in a loop of "
+            f"{1 / dt_s:g} Hz",
+            f"  horizon       {desc['horizon']} MPC periods ({desc['horizon'] * period:g} s)",
+            f"  weights       Q = {_diag(d.Q)} on [x - r, x', theta, theta'], R = {d.R:g} on u (V^-2); "
+            f"terminal cost: the discrete Riccati solution",
+            f"  limits        {lim}, hard; |theta| <= {math.degrees(desc['theta_limit_rad']):.4g} deg and "
+            f"|x| <= {desc['travel_limit_m']:g} m, soft (slack weights {d.slack_quadratic:g} quadratic, "
+            f"{d.slack_linear:g} linear)",
+            f"  timing        a move every {desc['hold_samples']} samples, applied {desc['applied_after_samples']} "
+            f"sample after its measurement and held {desc['hold_samples']} samples",
+            f"  QP            {desc['qp_variables']} variables, {desc['qp_constraints']} constraints; OSQP to "
+            f"{d.eps:g}, at most {d.max_iter} iterations, {tl}",
+            f"  fallback      the discrete LQR, K = {_vec(desc['K_lqr'])} (u = -K x), where a solve fails",
+        ]
+    if d.structure == "feedback_linearisation":
+        lo, hi = desc["handover_rad"]
+        return [
+            f"design feedback_linearisation: approximate input-output linearisation (Hauser, Sastry and "
+            f"Kokotovic), {1 / dt_s:g} Hz",
+            f"  error poles   {_vec(d.poles)} (1/s): error gains {_vec(desc['error_gains'])}",
+            f"  handover      to the LQR between {lo:g} and {hi:g} rad of tilt ({math.degrees(lo):.3g}-"
+            f"{math.degrees(hi):.3g} deg)",
+            f"  LQR           Q = {_diag(d.linear_Q)}, R = {d.linear_R:g}: K = {_vec(desc['K_linear'])} (u = -K x)",
+            f"  limits        {lim}",
+        ]
+    return [
+        f"design sliding_mode: sliding surface by Ackermann's formula (S B = 1), {1 / dt_s:g} Hz",
+        f"  sliding poles {_vec(d.sliding_poles)} (1/s): S = {_vec(desc['S'])}",
+        f"  switching     eta = {desc['eta_V']:g} V inside a boundary layer of {desc['phi_V_s']:g} V s "
+        f"(eta / {d.layer_rate_rad_s:g} 1/s)",
+        f"  limits        {lim}",
+    ]
+
+
 def design_command(args) -> int:
     """``ballbeam design`` for the three structures: validate, build on the spec, print, then save."""
     from ballbeam.models.spec import load_spec
@@ -378,10 +428,7 @@ def design_command(args) -> int:
     if args.json:
         print(json.dumps(desc, default=float))
         return 0
-    print(f"design {d.structure} (dt {dt:g} s)")
-    for k, v in desc.items():
-        if k not in ("name", "structure", "deadzone_comp", "anti_windup"):
-            print(f"  {k}: {v}")
+    print("\n".join(design_text(d, desc, dt)))
     if args.save:
         print(f"  saved to {args.save} (use --controller {args.save})")
     return 0
