@@ -93,3 +93,28 @@ def test_top_level_help_lists_every_verb_with_a_line(capsys):
     helps = {c.dest: c.help for c in sub._choices_actions}
     for verb in COMMANDS:
         assert verb in out and helps.get(verb), verb
+
+
+def _modules_after(code: str) -> set[str]:
+    import subprocess
+    import sys
+    import tempfile
+    probe = code + "\nimport sys\nprint(' '.join(sorted(sys.modules)))"
+    with tempfile.TemporaryDirectory() as cwd:           # the checkout's control/ would shadow python-control
+        r = subprocess.run([sys.executable, "-c", probe], cwd=cwd, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return set(r.stdout.strip().splitlines()[-1].split())
+
+
+HEAVY = ("control", "scipy.signal", "scipy.stats", "matplotlib", "mujoco")
+
+
+def test_help_and_a_design_mistake_import_nothing_heavy():
+    """Start-up (benchmarks/bench_startup.py prints the seconds): ``ballbeam --help`` and a ``design`` that
+    stops at its first check import none of python-control, scipy.signal, scipy.stats, matplotlib or MuJoCo;
+    neither does printing a command's error line (the CLI's error types come from sys.modules)."""
+    help_mods = _modules_after("from ballbeam.tools.cli import build_parser\nbuild_parser().format_help()")
+    design_mods = _modules_after("import contextlib, io\nfrom ballbeam.tools.cli import main\n"
+                                 "with contextlib.redirect_stderr(io.StringIO()):\n    assert main(['design']) == 2")
+    for mods in (help_mods, design_mods):
+        assert not [m for m in HEAVY if m in mods]

@@ -45,7 +45,10 @@ def _user_error_types() -> tuple[type[BaseException], ...]:
     # only, so that printing an error imports nothing (not python-control, not scipy.signal) and cannot
     # raise an import error of its own.
     types: list[type[BaseException]] = [UserError]
-    for mod, name in (("ballbeam.models.spec", "SpecError"), ("ballbeam.control.presets", "DesignError"),
+    # ("ballbeam.tools.cli", "UserError"): run as python -m ballbeam.tools.cli this module is __main__, and the
+    # commands raise the UserError of its importable copy
+    for mod, name in (("ballbeam.tools.cli", "UserError"), ("ballbeam.models.spec", "SpecError"),
+                      ("ballbeam.control.presets", "DesignError"),
                       ("ballbeam.models.runlog", "LogError"), ("ballbeam.twin.scenario", "ScenarioError"),
                       ("ballbeam.hardware.board", "BoardError"),
                       ("ballbeam.control.identify", "IdentificationError")):

@@ -78,6 +78,9 @@ def request_from_args(args):
     return "custom", ds
 
 
+_NONLINEAR = ("mpc", "feedback_linearisation", "sliding_mode")
+
+
 def _confirm_save(path) -> None:
     """One line on stderr for --save with --json (stdout holds the JSON object)."""
     import sys
@@ -92,16 +95,18 @@ def _fmt(v) -> str:
 def run(args) -> int:
     from ._validate import check_args
     check_args(args)
-    import numpy as np
-
-    from ballbeam.control import design as dz
-    from ballbeam.control.presets import design
     from ballbeam.models.spec import load_spec
 
     if args.spec is not None and load_spec(args.spec).layout == "lever_arm":     # Quanser's BB01 (--spec bb01)
         from ._lever import run_design
         return run_design(args, load_spec(args.spec))
-    if args.structure in ("mpc", "feedback_linearisation", "sliding_mode"):
+    if args.structure not in _NONLINEAR and not args.preset and args.method is None:
+        from .cli import UserError       # before python-control is imported (seconds): the mistake is quick
+        raise UserError("give --preset or --method (acker, place, lqr)")
+    import numpy as np
+
+    from ballbeam.control.presets import design
+    if args.structure in _NONLINEAR:
         from ballbeam.control.nonlinear_design import design_command
         rc = design_command(args)
         if args.save and args.json:      # stdout is the JSON object: the confirmation goes to stderr
@@ -119,6 +124,7 @@ def run(args) -> int:
         if not args.dt > 0:
             from ballbeam.control.presets import DesignError
             raise DesignError("--dt must be positive")
+        from ballbeam.control import design as dz
         Aa, Ba = (dz.integral_augment(d.A, d.B, d.C[:1]) if d.ki is not None else (d.A, d.B))
         Ad, Bd = dz.discretize(Aa, Ba, args.dt)
         Kf = np.hstack([d.K, [[d.ki]]]) if d.ki is not None else d.K
