@@ -122,5 +122,6 @@ def save_design(path: str | Path, params: np.ndarray, spec, *, label: str = "ARS
         raise FileExistsError(f"{p} exists; not overwritten")
     params = np.asarray(params, dtype=float)
     d = B.design_from_gains(spec, params[:4], float(params[4]), label=label)
+    p.parent.mkdir(parents=True, exist_ok=True)
     p.write_text(json.dumps(d, indent=2) + "\n", encoding="utf-8")
     return p

@@ -11,8 +11,8 @@ Reward (per env step, in seconds of cost, so an episode's return is minus an int
 with ``c(e) = e^2`` (``tracking_cost="squared"``, the default) or ``|e|`` (``"absolute"``),
 
 with ``x`` the *sensed* ball position of the new observation (what a rig can score too),
-``x_ref`` the reference at that sample, ``a`` the action (motor volts) and ``V_max`` the
-motor voltage limit. On termination (the ball at an end stop, or the beam past its limit)
+``x_ref`` the reference at that sample, ``a`` the action's motor volts and ``V_max`` the
+motor voltage limit, the action space's scale (so ``a / V_max`` is the normalised action itself). On termination (the ball at an end stop, or the beam past its limit)
 the step also gets the cost of the rest of the episode at the largest tracking error the
 beam allows, ``-remaining_s * c((travel + |x_ref|_max) / x_scale_m)``, so ending an episode
 early never pays.
