@@ -1,5 +1,5 @@
 """Progress of the long commands: a bar on a terminal, a plain line every few seconds off one, nothing with
---no-progress; compare, validate-linearisation and render report through it."""
+--no-progress; compare, validate-linearisation, motor-curve and render report through it."""
 
 from __future__ import annotations
 
@@ -60,6 +60,13 @@ def test_compare_and_validate_report_each_part(spec):
     report(spec, progress=lambda d, n: calls.append((d, n)))
     n = len(AMPLITUDES_DEG) + 2
     assert calls == [(k, n) for k in range(n + 1)]
+    import numpy as np
+
+    from ballbeam.twin.motor_curve import motor_curve
+    calls = []
+    motor_curve(spec, "nonlinear", table=np.array([[5.0, 1.0], [-5.0, -1.0], [10.0, 2.0]]),
+                progress=lambda d, n: calls.append((d, n)))
+    assert calls == [(1, 3), (2, 3), (3, 3)]
 
 
 @pytest.mark.parametrize("verb", [["compare", "--designs", "4.6", "--plants", "linear", "--duration", "1"]])

@@ -19,6 +19,8 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true",
                    help='print {"rows": [{"voltage_V", "speed_rad_s", "table_speed_rad_s", ...}], ...}')
     p.add_argument("--plot", metavar="FILE.png", default=None, help="write a PNG of the curve and each row's error")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress on stderr (a bar on a terminal, else a line every 5 s)")
     add_spec_arg(p)
     return p
 
@@ -40,7 +42,9 @@ def run(args) -> int:
 
     from ballbeam.twin.motor_curve import motor_curve, plot_motor_curve
 
-    c = motor_curve(spec, args.plant, physics_dt_s=h)
+    from ._progress import progress_bar
+    with progress_bar("motor-curve", unit="row", enabled=not args.no_progress) as bar:
+        c = motor_curve(spec, args.plant, physics_dt_s=h, progress=bar)
     if args.plot:
         Path(args.plot).parent.mkdir(parents=True, exist_ok=True)   # checked creatable by check_args
         plot_motor_curve(c, args.plot)

@@ -64,8 +64,10 @@ def _free_plant(kind: str, spec: RigSpec, dt_s: float, physics_dt_s: float | Non
 
 
 def motor_curve(spec: RigSpec, plant: str = "twin", *, table: np.ndarray | None = None,
-                physics_dt_s: float | None = None, settle_s: float = 0.2, window_s: float = 0.2) -> MotorCurve:
-    """The plant's steady speed at each voltage of ``table`` (Table 6.2 by default)."""
+                physics_dt_s: float | None = None, settle_s: float = 0.2, window_s: float = 0.2,
+                progress=None) -> MotorCurve:
+    """The plant's steady speed at each voltage of ``table`` (Table 6.2 by default); ``progress(done, total)``
+    after each row."""
     from ballbeam.control.deadzone import load_table
 
     if plant not in PLANTS:
@@ -85,6 +87,8 @@ def motor_curve(spec: RigSpec, plant: str = "twin", *, table: np.ndarray | None 
         for _ in range(n1):
             p.step(u)
         speeds.append((p.full_state()[2] - th0) / (n1 * dt))
+        if progress is not None:
+            progress(len(speeds), t.shape[0])
     return MotorCurve(plant=plant, physics_dt_s=float(p.physics_dt_s), voltage_V=t[:, 0].copy(),
                       speed_rad_s=np.array(speeds), table_speed_rad_s=t[:, 1].copy())
 
