@@ -26,17 +26,20 @@ def _volts(*v):
 
 
 @pytest.mark.egl
-def test_check_env_passes_with_no_flag():
-    """Gymnasium's own checker, as a user runs it: every check, the render of each declared mode included
-    (rgb_array by EGL; "human" is declared only where a display can be opened), and no warning at all
-    (the float32 action space normalised to [-1, 1] draws none)."""
+@pytest.mark.parametrize("env_id, kw", [(bg.ENV_ID, {}), (bg.ENV_ID, {"spec": "bb01"}),
+                                        (bg.RIG_ENV_ID, {"board": "virtual"})])
+def test_check_env_passes_with_no_flag(env_id, kw):
+    """Gymnasium's own checker, as a user runs it, on the twin (both rigs) and the rig env: every check, the
+    render of each declared mode included (rgb_array by EGL; "human" is declared only where a display can be
+    opened), and no warning at all (the float32 action space normalised to [-1, 1] draws none)."""
     import warnings
 
     from gymnasium.utils.env_checker import check_env
     why = _gl_problem()
     if why:
         pytest.skip(f"no offscreen OpenGL for the rgb_array check: {why}")
-    env = _make(duration_s=1.0)
+    env = gym.make(env_id, duration_s=1.0, **kw)
+    assert env.action_space == gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         check_env(env.unwrapped)
