@@ -27,7 +27,7 @@ def _shadow_message(origin: str) -> str:
 
 
 def _is_python_control(origin: str) -> bool:
-    # python-control's package has had statefbk.py (lqr, place, acker) in every release
+    # python-control's own package: its statefbk.py holds lqr, place and acker (pyproject asks for >= 0.10.1)
     return os.path.basename(origin) == "__init__.py" and os.path.exists(os.path.join(os.path.dirname(origin),
                                                                                        "statefbk.py"))
 
