@@ -176,8 +176,9 @@ def test_consecutive_frames_differ_where_the_ball_moves(tmp_path, ideal_run, sce
 @pytest.mark.skipif(bool(_GL), reason=f"no offscreen OpenGL: {_GL}")
 def test_side_by_side_halves_are_the_single_renders_with_the_whole_frames_field(scene_model):
     """Each half of a two-run frame is the single render of its run at the half's size, the camera's
-    vertical field widened so that the half shows the horizontal field of a whole frame:
-    tan(fovy' / 2) = 2 tan(fovy / 2)."""
+    vertical field widened so that the half (96x96) shows the horizontal field of a 16:9 frame:
+    tan(fovy' / 2) = (16/9) tan(fovy / 2); halves of 16:9 (a 2560x720 frame's) are the single renders as
+    they are."""
     import copy
     import math
 
@@ -194,12 +195,14 @@ def test_side_by_side_halves_are_the_single_renders_with_the_whole_frames_field(
     wide = copy.deepcopy(scene_model)
     cid = mujoco.mj_name2id(wide, mujoco.mjtObj.mjOBJ_CAMERA, "three_quarter")
     fovy = float(scene_model.cam_fovy[cid])
-    wide.cam_fovy[cid] = math.degrees(2 * math.atan(2 * math.tan(math.radians(fovy) / 2)))
+    wide.cam_fovy[cid] = math.degrees(2 * math.atan(16 / 9 * math.tan(math.radians(fovy) / 2)))
     both = first(scene_model, [a, b], (192, 96))
     fa, fb = first(wide, [a], (96, 96)), first(wide, [b], (96, 96))
     assert np.abs(both[:, :96] - fa).max() <= 2
     assert np.abs(both[:, 96:] - fb).max() <= 2
     assert np.abs(fa - fb).mean() > 1                  # and the two runs do look different
+    both = first(scene_model, [a, b], (256, 72))       # two 128x72 halves, 16:9: no widening
+    assert np.abs(both[:, :128] - first(scene_model, [a], (128, 72))).max() <= 2
     assert float(scene_model.cam_fovy[cid]) == fovy    # the model's own field is put back
 
 

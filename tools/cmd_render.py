@@ -44,8 +44,8 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
                    help="camera (default three_quarter; follow: keeps the ball in the middle)")
     v.add_argument("--size", type=_size, default=None, metavar="WxH",
                    help="frame size in pixels, even numbers (default 1280x720; with --compare each run gets half "
-                        "the width, its camera's field widened to show what a whole frame shows, the whole beam: "
-                        "2560x720 gives two 1280x720 views; with --stereo default 2560x720, two 1280x720 eyes, and "
+                        "the width, a half narrower than 16:9 with its camera's field widened to show what a 16:9 frame "
+                        "shows, the whole beam: 2560x720 gives two 1280x720 views; with --stereo default 2560x720, two 1280x720 eyes, and "
                         "the width a multiple of 4)")
     v.add_argument("--fps", type=float, default=30.0, help="video frame rate (default 30)")
     v.add_argument("--quality", choices=["fast", "good", "best"], default="fast",

@@ -60,6 +60,11 @@ STEREO_NAME_TAGS = ("lr", "sbs", "3dh")
 #: with it, so the channel's near wall hides most of the ball).
 CAMERAS = ("three_quarter", "front", "top", "follow", "ball_track")
 
+#: The narrowest aspect (width / height) whose horizontal field a panel of a side-by-side frame shows: the
+#: default video's 1280x720. A half of a 1280x720 ``--compare`` frame is 640x720; its camera is widened to
+#: show what the 16:9 frame shows; the halves of a 2560x720 frame are two 1280x720 views as they are.
+PANEL_ASPECT = 16 / 9
+
 #: The ``follow`` camera: distance (m), azimuth and elevation (deg, MuJoCo's free-camera angles).
 FOLLOW = {"distance": 0.35, "azimuth": 120.0, "elevation": -30.0}
 
@@ -263,7 +268,7 @@ class OffscreenRenderer:
         if self.stereo and n != 1:
             raise RenderError("side-by-side stereo shows one run, not several side by side")
         edges = [round(i * self.width / n) for i in range(n + 1)]
-        with self._panel_field(camera, n):
+        with self._panel_field(camera, (edges[1] - edges[0]) / self.height if n > 1 else None):
             self._render_panels(panels, edges, labels)
         full = mj.MjrRect(0, 0, self.width, self.height)
         mj.mjr_readPixels(self._buf, None, full, self._con)
@@ -271,18 +276,18 @@ class OffscreenRenderer:
         return self._buf
 
     @contextmanager
-    def _panel_field(self, camera: str, n: int):
-        """Side by side, each of ``n`` panels is 1/n of the frame's width at its full height: the camera's
-        vertical field of view is widened for them so that a panel shows the horizontal field the camera
-        shows in a whole frame (the whole beam, end to end), and put back afterwards."""
-        if n == 1:
+    def _panel_field(self, camera: str, aspect: float | None):
+        """Side by side (``aspect``: a panel's width over its height; None for one panel), a panel narrower
+        than :data:`PANEL_ASPECT` gets the camera's vertical field of view widened so that it shows the
+        horizontal field of a frame of that aspect (the whole beam, end to end, as a single 1280x720 video
+        shows it), and put back afterwards. ``tan(fovy / 2)`` scales by ``PANEL_ASPECT / aspect``."""
+        if aspect is None or aspect >= PANEL_ASPECT:
             yield
             return
         cid = self.camera_id(camera)
         vis = self.model.vis.global_
         old = float(self.model.cam_fovy[cid]) if cid >= 0 else float(vis.fovy)
-        half = math.atan(math.tan(math.radians(old) / 2) * n)     # tan(fov/2) scales with the aspect's 1/n
-        new = math.degrees(2 * half)
+        new = math.degrees(2 * math.atan(math.tan(math.radians(old) / 2) * PANEL_ASPECT / aspect))
         if cid >= 0:
             self.model.cam_fovy[cid] = new
         else:
