@@ -497,7 +497,7 @@ def render_video(trajectories: Trajectory | Sequence[Trajectory], path: str | Pa
     writer = imageio_ffmpeg.write_frames(
         str(tmp), (w, h), fps=float(fps), codec="libx264", pix_fmt_out="yuv420p", quality=None,
         macro_block_size=2, ffmpeg_log_level="error", output_params=params)
-    report = progress or (lambda done, total: None)      # None or False: no report
+    report = progress if callable(progress) else (lambda done, total: None)      # None or False: no report
     count = 0
     try:
         writer.send(None)
