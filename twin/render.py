@@ -14,7 +14,7 @@ modules, one concern each:
    with ``stereo`` each panel is a side-by-side stereo pair made by MuJoCo itself
    (``mjvScene.stereo = mjSTEREO_SIDEBYSIDE``, :data:`STEREO_IPD_M` between the eyes);
    :func:`render_video` pipes the frames to ffmpeg (the binary in imageio-ffmpeg's wheel), which
-   writes H.264 in yuv420p (plays everywhere), with a progress bar on the terminal.
+   writes H.264 in yuv420p (plays everywhere), reporting each frame to a ``progress(done, total)`` callable.
 
 The pose is rebuilt from ``(x, theta)`` for every source (twin run or rig log) the same way:
 ball resting in its contacts on the beam, rolling without slip. The ball's spin is not shown
@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator, Sequence
@@ -58,6 +59,11 @@ STEREO_NAME_TAGS = ("lr", "sbs", "3dh")
 #: :data:`FOLLOW`); and the rig model's own ``ball_track`` (fixed offset beside the ball, level
 #: with it, so the channel's near wall hides most of the ball).
 CAMERAS = ("three_quarter", "front", "top", "follow", "ball_track")
+
+#: The narrowest aspect (width / height) whose horizontal field a panel of a side-by-side frame shows: the
+#: default video's 1280x720. A half of a 1280x720 ``--compare`` frame is 640x720; its camera is widened to
+#: show what the 16:9 frame shows; the halves of a 2560x720 frame are two 1280x720 views as they are.
+PANEL_ASPECT = 16 / 9
 
 #: The ``follow`` camera: distance (m), azimuth and elevation (deg, MuJoCo's free-camera angles).
 FOLLOW = {"distance": 0.35, "azimuth": 120.0, "elevation": -30.0}
@@ -262,6 +268,40 @@ class OffscreenRenderer:
         if self.stereo and n != 1:
             raise RenderError("side-by-side stereo shows one run, not several side by side")
         edges = [round(i * self.width / n) for i in range(n + 1)]
+        with self._panel_field(camera, (edges[1] - edges[0]) / self.height if n > 1 else None):
+            self._render_panels(panels, edges, labels)
+        full = mj.MjrRect(0, 0, self.width, self.height)
+        mj.mjr_readPixels(self._buf, None, full, self._con)
+        self._buf[:] = self._buf[::-1]    # OpenGL's rows run bottom up
+        return self._buf
+
+    @contextmanager
+    def _panel_field(self, camera: str, aspect: float | None):
+        """Side by side (``aspect``: a panel's width over its height; None for one panel), a panel narrower
+        than :data:`PANEL_ASPECT` gets the camera's vertical field of view widened so that it shows the
+        horizontal field of a frame of that aspect (the whole beam, end to end, as a single 1280x720 video
+        shows it), and put back afterwards. ``tan(fovy / 2)`` scales by ``PANEL_ASPECT / aspect``."""
+        if aspect is None or aspect >= PANEL_ASPECT:
+            yield
+            return
+        cid = self.camera_id(camera)
+        vis = self.model.vis.global_
+        old = float(self.model.cam_fovy[cid]) if cid >= 0 else float(vis.fovy)
+        new = math.degrees(2 * math.atan(math.tan(math.radians(old) / 2) * PANEL_ASPECT / aspect))
+        if cid >= 0:
+            self.model.cam_fovy[cid] = new
+        else:
+            vis.fovy = new
+        try:
+            yield
+        finally:
+            if cid >= 0:
+                self.model.cam_fovy[cid] = old
+            else:
+                vis.fovy = old
+
+    def _render_panels(self, panels, edges, labels) -> None:
+        mj = self._mj
         for i, p in enumerate(panels):
             d = self._data(i)
             self.pose(d, p["x"], p["theta"], p["reference"], p["u"])
@@ -279,10 +319,6 @@ class OffscreenRenderer:
                 if i < len(labels) and labels[i]:
                     mj.mjr_overlay(mj.mjtFont.mjFONT_NORMAL, mj.mjtGridPos.mjGRID_BOTTOMLEFT, r, labels[i], "",
                                    self._con)
-        full = mj.MjrRect(0, 0, self.width, self.height)
-        mj.mjr_readPixels(self._buf, None, full, self._con)
-        self._buf[:] = self._buf[::-1]    # OpenGL's rows run bottom up
-        return self._buf
 
     def close(self) -> None:
         """Free the OpenGL resources (also on garbage collection)."""
@@ -396,7 +432,7 @@ def render_frames(trajectories: Sequence[Trajectory], model, *, camera: str = "t
 
 def render_video(trajectories: Trajectory | Sequence[Trajectory], path: str | Path, *, model=None, spec=None,
                  camera: str = "three_quarter", size: tuple[int, int] = (1280, 720), fps: float = 30.0,
-                 quality: str | Quality = "fast", readout: bool = True, progress: bool = True,
+                 quality: str | Quality = "fast", readout: bool = True, progress=None,
                  crf: int = 20, duration_s: float | None = None, stereo_ipd_m: float | None = None) -> RenderResult:
     """Render trajectories to an H.264 MP4 (yuv420p) with imageio-ffmpeg's ffmpeg.
 
@@ -412,8 +448,9 @@ def render_video(trajectories: Trajectory | Sequence[Trajectory], path: str | Pa
         The rig spec of the default model (default: the bundled spec).
     camera, size, fps, quality, readout
         As :func:`render_frames`. ``size`` is the whole frame (width, height) in pixels.
-    progress : bool
-        A tqdm progress bar on stderr.
+    progress : callable, optional
+        ``progress(done, total)`` after every frame written (frames); the command line's is a bar on a
+        terminal and a line every few seconds off one.
     crf : int
         x264's constant rate factor (0-51, lower is better and bigger; 20 looks clean).
     stereo_ipd_m : float, optional
@@ -435,7 +472,6 @@ def render_video(trajectories: Trajectory | Sequence[Trajectory], path: str | Pa
         No offscreen OpenGL, a bad size, camera or frame rate, or ffmpeg failing.
     """
     import imageio_ffmpeg
-    from tqdm import tqdm
 
     trs = [trajectories] if isinstance(trajectories, Trajectory) else list(trajectories)
     if model is None:
@@ -461,17 +497,17 @@ def render_video(trajectories: Trajectory | Sequence[Trajectory], path: str | Pa
     writer = imageio_ffmpeg.write_frames(
         str(tmp), (w, h), fps=float(fps), codec="libx264", pix_fmt_out="yuv420p", quality=None,
         macro_block_size=2, ffmpeg_log_level="error", output_params=params)
-    bar = tqdm(total=n, unit="frame", desc=f"rendering {out.name}", disable=not progress, leave=True)
+    report = progress if callable(progress) else (lambda done, total: None)      # None or False: no report
     count = 0
     try:
         writer.send(None)
         writer.send(first)
         count = 1
-        bar.update(1)
+        report(count, n)
         for frame in frames:
             writer.send(frame)
             count += 1
-            bar.update(1)
+            report(count, n)
         writer.close()
     except (OSError, RuntimeError) as exc:
         frames.close()
@@ -488,8 +524,6 @@ def render_video(trajectories: Trajectory | Sequence[Trajectory], path: str | Pa
         writer.close()
         tmp.unlink(missing_ok=True)
         raise
-    finally:
-        bar.close()
     if mkv_first:
         tmp = _remux_with_st3d(tmp, out)
     tmp.replace(out)
