@@ -20,6 +20,11 @@ The policy must answer within the loop's deadline (``deadline_s``, 20 ms) on a p
 after ``reset`` too: the motor holds the last output meanwhile, and a late sample stops the
 run (on a real board the watchdog zeroes the output after ``watchdog_timeout_s`` anyway).
 While the user places the ball the motor is at 0 V with the watchdog off.
+
+Stopping is the bridge's one way (:mod:`ballbeam.gym._rig`, :class:`ballbeam.hardware.stopping.Supervisor`):
+every board call runs on the supervisor's board thread; every stop signal (SIGINT, SIGTERM, SIGHUP,
+SIGQUIT, SIGUSR1, SIGUSR2, SIGALRM, SIGPIPE) ends the program at 0 V with the board closed,
+through ``SystemExit(128 + signal)``; a call that hangs inside ``step`` cannot hold it.
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ from . import _backend as B
 from .episode import draw_episode, reference_at, reward, termination_cost
 from .options import EnvOptions, options_from_kwargs
 from .spaces import action_space, observation_space
+from ballbeam.hardware.loop_types import LoopOptions
 
 try:
     import gymnasium as gym
@@ -48,43 +54,33 @@ _TASK_STOPS = ("ball_limit", "beam_limit")
 
 @dataclass(frozen=True)
 class RigOptions:
-    """How the rig env drives its board.
+    """How the rig env drives its board: the env's own fields, and the run's :class:`LoopOptions`.
 
     board : "virtual" or a Quanser card type ("q4", "q8_usb", ...)
-    realtime : pace every period by the clock (default: True on a Quanser card, False on the virtual board)
-    ramp_s : the safety layer's soft start at every reset (s)
-    level_s : how long reset holds the beam level at least (s; at least ``ramp_s``)
+    card_id : the Quanser card's identifier
+    level_s : how long reset holds the beam level at least (s; at least the loop's ``ramp_s``)
     level_tolerance_rad : the beam counts as level within this
     settle_speed_m_s, settle_hold_s : the ball has settled when its mean sensed position moves less than this
         speed over one window of that length
     settle_timeout_s : reset gives up waiting (and says so in ``info["settled"]``) after this
-    deadline_s : a period served later than this after its tick stops the run
-    card_id : the Quanser card's identifier
-    watchdog_timeout_s : the board's watchdog, armed at the first reset and reloaded every period
-        (0: off; on a real board that, or more than 0.1 s, needs ``accept_spec_limits``)
-    accept_spec_limits : the acknowledgement ``rig run --accept-spec-limits`` gives (a spec above the
-        rig's hard limits is refused at make time without it)
-    log_path, overwrite_log : a run log (CSV + ``.meta.json``) of every period from the first reset to
-        ``close``, as ``rig run --log`` writes it; an existing one is refused unless ``overwrite_log``
-    handle_signals : SIGTERM, SIGHUP and SIGQUIT (from the main thread) put the motor at 0 V and end
-        the program through ``SystemExit(128 + signal)``, so ``close`` (``with``, ``finally``, exit) runs
+    loop : the run's options (:class:`~ballbeam.hardware.loop_types.LoopOptions`, the one options class of
+        a rig run): ``ramp_s`` (the soft start at every reset), ``realtime`` (default: True on a Quanser
+        card, False on the virtual board), ``deadline_s``, ``watchdog_timeout_s`` (armed at the first
+        reset, reloaded every period; 0: off, on a real board that or more than 0.1 s needs
+        ``accept_spec_limits``), ``accept_spec_limits``, ``log_path`` and ``overwrite_log`` (a run log of
+        every period from the first reset to ``close``, as ``rig run --log`` writes it), ``handle_signals``
+        (the supervisor of :mod:`ballbeam.hardware.stopping`), ... Their names are keyword arguments of
+        the env as the env's own fields are (``gym.make(..., ramp_s=0.0)``).
     """
 
     board: str = "virtual"
-    realtime: bool | None = None
-    ramp_s: float = 1.0
+    card_id: str = "0"
     level_s: float = 1.5
     level_tolerance_rad: float = math.radians(1.0)
     settle_speed_m_s: float = 0.005
     settle_hold_s: float = 0.3
     settle_timeout_s: float = 10.0
-    deadline_s: float = 0.02
-    card_id: str = "0"
-    watchdog_timeout_s: float = 0.1
-    accept_spec_limits: bool = False
-    log_path: str | None = None
-    overwrite_log: bool = False
-    handle_signals: bool = True
+    loop: LoopOptions | None = None
 
 
 def _prompt_place_ball(x0_m: float) -> None:
@@ -105,7 +101,8 @@ class BallBeamRigEnv(gym.Env):
     place_ball : callable, optional
         Called with the start position before each episode on a real board (default: a prompt).
     **kwargs
-        :class:`EnvOptions` or :class:`RigOptions` field overrides.
+        :class:`EnvOptions`, :class:`RigOptions` or :class:`~ballbeam.hardware.loop_types.LoopOptions`
+        field overrides.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 100}
@@ -114,11 +111,15 @@ class BallBeamRigEnv(gym.Env):
                  rig: RigOptions | None = None, place_ball: Callable[[float], None] | None = None, **kwargs):
         from dataclasses import fields, replace
 
-        rig_names = {f.name for f in fields(RigOptions)}
+        rig_names = {f.name for f in fields(RigOptions)} - {"loop"}
+        loop_names = {f.name for f in fields(LoopOptions)}
         rkw = {k: kwargs.pop(k) for k in list(kwargs) if k in rig_names}
+        lkw = {k: kwargs.pop(k) for k in list(kwargs) if k in loop_names}
         if board is not None:
             rkw["board"] = board
         ro = replace(rig if rig is not None else RigOptions(), **rkw)
+        lo = ro.loop if ro.loop is not None else LoopOptions(realtime=ro.board != "virtual")
+        ro = replace(ro, loop=replace(lo, **lkw))
         o = options_from_kwargs(options, kwargs)
         if o.randomisation.active:    # the board (real or virtual) is driven as it is: nothing would draw them
             raise ValueError("randomisation is the twin env's (ballbeam/BallBeam-v0); the rig env drives its "
@@ -129,7 +130,7 @@ class BallBeamRigEnv(gym.Env):
         dt = B.inner_dt_s(spec)
         o = o.for_travel(spec.limits.ball_travel_m)   # the default references for this rig
         o.validate(spec.limits.ball_travel_m, dt)
-        if not (ro.level_s >= ro.ramp_s >= 0):
+        if not (ro.level_s >= ro.loop.ramp_s >= 0):
             raise ValueError("level_s must be at least ramp_s, and ramp_s non-negative")
         self.options, self.rig_options, self.rig_spec, self.inner_dt_s = o, ro, spec, dt
         self.ticks_per_step, self.max_steps = o.steps(dt)
@@ -140,12 +141,8 @@ class BallBeamRigEnv(gym.Env):
         self.observation_space = observation_space(spec, dt)
         self.travel_m = float(spec.limits.ball_travel_m)
         self.place_ball = place_ball if place_ball is not None else _prompt_place_ball
-        self.link = B.RigLink(spec, dt, board=ro.board, realtime=ro.realtime, ramp_s=ro.ramp_s,
-                              card_id=ro.card_id, deadline_s=ro.deadline_s, watchdog_timeout_s=ro.watchdog_timeout_s,
-                              accept_spec_limits=ro.accept_spec_limits, log_path=ro.log_path,
-                              overwrite_log=ro.overwrite_log, meta={"gym": {"env": "ballbeam/BallBeamRig-v0"}})
-        self._signals = _SignalGuard(self) if ro.handle_signals else None
-        self._in_step = False
+        meta = {**dict(ro.loop.meta or {}), "gym": {"env": "ballbeam/BallBeamRig-v0"}}
+        self.link = B.RigLink(spec, dt, board=ro.board, card_id=ro.card_id, options=replace(ro.loop, meta=meta))
         self.k_level = B.levelling_gain_V_per_rad(spec)
         self.u_level = B.levelling_offset_V(spec)
         self._renderer = None
@@ -154,6 +151,7 @@ class BallBeamRigEnv(gym.Env):
         self.reference_m = 0.0
         self._last = (0.0, 0.0, 0.0, 0.0)
         self._board_V = 0.0
+        self._truth = None
 
     # --- reset: open, level, settle ---------------------------------------------------------
     def _hold_level(self, min_s: float, settle: bool) -> bool:
@@ -195,23 +193,34 @@ class BallBeamRigEnv(gym.Env):
         o, ro, link = self.options, self.rig_options, self.link
         ep = self.episode = draw_episode(self.np_random, o)
         virtual = ro.board == "virtual"
-        if self._signals is not None:
-            self._signals.install()
-        if virtual or link.board is None:
+        fresh = virtual or link.board is None
+        if fresh:
             link.open(seed=ep.chain_seed, x0_m=ep.x0_m, friction=o.friction, inductance=o.inductance, noise=o.noise)
-            link.start(zero_encoder=True)      # the beam is level at open (virtual) or levelled by hand (Sec. 6.1.2)
-        else:
-            link.start(zero_encoder=False)     # the encoder keeps its zero; the soft start restarts
-        self._last = link.observe()
-        level = self._hold_level(ro.level_s, settle=False)
-        if not virtual:
-            errors = link.pause()              # 0 V, watchdog off: the person may take any time
-            if errors:
-                raise RuntimeError(f"the rig could not be paused for the ball: {'; '.join(errors)}")
-            self.place_ball(ep.x0_m)
-            link.start(zero_encoder=False)
+
+        def level_beam():
+            # the encoder zeroed when the board is fresh (the beam level at open on the virtual board, levelled
+            # by hand on a rig, Sec. 6.1.2); later it keeps its zero and only the soft start restarts
+            link.start(zero_encoder=fresh)
             self._last = link.observe()
-        settled = self._hold_level(ro.settle_hold_s, settle=True)
+            lev = self._hold_level(ro.level_s, settle=False)
+            errs = [] if virtual else link.pause()   # 0 V, watchdog off: the person may take any time
+            return lev, errs
+
+        level, errors = link.call(level_beam)
+        if errors:
+            raise RuntimeError(f"the rig could not be paused for the ball: {'; '.join(errors)}")
+        if not virtual:
+            self.place_ball(ep.x0_m)       # on this thread: no board call while the person places the ball
+
+        def settle():
+            if not virtual:
+                link.start(zero_encoder=False)
+                self._last = link.observe()
+            ok = self._hold_level(ro.settle_hold_s, settle=True)
+            self._truth = link.truth()
+            return ok
+
+        settled = link.call(settle)
         if link.tripped:
             raise RuntimeError(f"the rig stopped while levelling: {link.tripped} ({link.safety.detail})")
         self.steps = 0
@@ -225,22 +234,28 @@ class BallBeamRigEnv(gym.Env):
     def step(self, action):
         a = float(np.asarray(action, dtype=np.float64).reshape(-1)[0])
         o, link = self.options, self.link
-        obs = self._last
         ref = self.reference_m
-        self._in_step = True
-        try:
+
+        def periods():
+            obs = self._last
             for _ in range(self.ticks_per_step):
                 self._board_V = link.send(a, ref)
                 obs = link.observe()
                 if link.tripped:
                     break
+            self._truth = link.truth()
+            return obs
+
+        try:
+            obs = link.call(periods)
+        except SystemExit:
+            raise                              # a stop signal's way out: the board is at 0 V and closed
         except BaseException:
-            link.stop()
+            try:
+                link.stop()
+            except Exception:  # noqa: BLE001 - the error in flight is the one to report
+                pass
             raise
-        finally:
-            self._in_step = False
-        if self._signals is not None:
-            self._signals.exit_if_pending()
         stop = link.tripped
         if stop is not None and not all(math.isfinite(v) for v in obs):
             obs = self._last                   # a failed read: keep the last good observation
@@ -263,7 +278,7 @@ class BallBeamRigEnv(gym.Env):
         return obs_out, r, terminated, truncated, info
 
     def _info(self) -> dict:
-        truth = self.link.truth()
+        truth = self._truth
         xt, tht = truth if truth is not None else (math.nan, math.nan)
         return {"t_s": self.sample_index * self.inner_dt_s, "x_true_m": float(xt), "theta_true_rad": float(tht),
                 "board_V": float(self._board_V), "motor_V": float(self.link.motor_V(self._board_V)),
@@ -280,9 +295,7 @@ class BallBeamRigEnv(gym.Env):
                                     self.link.motor_V(self._board_V))
 
     def close(self):
-        errors = self.link.close()       # 0 V and close, whatever fails
-        if self._signals is not None:
-            self._signals.restore()
+        errors = self.link.close()       # 0 V and close, whatever fails, on the board thread
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
@@ -292,90 +305,6 @@ class BallBeamRigEnv(gym.Env):
 
     def __del__(self):
         try:
-            self.link.close()
-            if self._signals is not None:
-                self._signals.restore()      # an env never closed leaves no handler behind
+            self.link.close()            # an env never closed leaves no board open and no handler behind
         except Exception:  # noqa: BLE001
             pass
-
-
-class _SignalGuard:
-    """SIGTERM, SIGHUP, SIGQUIT while the rig env is open (main thread only): 0 V, then
-    ``SystemExit(128 + signal)``. Inside ``step`` the handler only asks the ticker to stop (the
-    next period trips, writes 0 V, and the step raises the exit when its period is done, so no
-    board call is interleaved); outside it the motor goes to 0 V at once. SIGINT keeps Python's
-    ``KeyboardInterrupt`` (a step that it interrupts writes 0 V on its way out). ``close``, and
-    ``atexit`` for a program that never calls it, write 0 V and close the board."""
-
-    NAMES = ("SIGTERM", "SIGHUP", "SIGQUIT")
-
-    def __init__(self, env):
-        import weakref
-        self._env = weakref.ref(env)
-        self._prev: dict = {}
-        self._pending: int | None = None
-        self._atexit = None
-
-    def install(self) -> None:
-        import atexit
-        import signal
-        import threading
-
-        if self._atexit is None:
-            ref = self._env
-
-            def at_exit():
-                env = ref()
-                if env is not None:
-                    env.link.close("interrupted" if self._pending is None else "terminated")
-            self._atexit = at_exit
-            atexit.register(at_exit)
-        if self._prev or threading.current_thread() is not threading.main_thread():
-            return
-        for name in self.NAMES:
-            sig = getattr(signal, name, None)
-            if sig is None:
-                continue
-            try:
-                self._prev[sig] = signal.signal(sig, self._handler)
-            except (ValueError, OSError):
-                pass
-
-    def _handler(self, signum, frame):  # noqa: ARG002
-        import signal
-
-        from ballbeam.hardware.stopping import STOP_SIGNALS
-
-        env = self._env()
-        try:
-            name = signal.Signals(signum).name
-        except ValueError:
-            name = "SIGTERM"
-        if env is None:
-            raise SystemExit(128 + signum)
-        env.link.request_stop(STOP_SIGNALS.get(name, "terminated"))
-        self._pending = signum
-        if not env._in_step:
-            env.link.stop()            # 0 V now: no board call is running on this thread
-            raise SystemExit(128 + signum)
-
-    def exit_if_pending(self) -> None:
-        if self._pending is not None:
-            env = self._env()
-            if env is not None:
-                env.link.stop()        # 0 V now, whether or not a period saw the request
-            raise SystemExit(128 + self._pending)
-
-    def restore(self) -> None:
-        import atexit
-        import signal
-
-        for sig, h in self._prev.items():
-            try:
-                signal.signal(sig, h if h is not None else signal.SIG_DFL)
-            except (ValueError, OSError, TypeError):
-                pass
-        self._prev = {}
-        if self._atexit is not None:
-            atexit.unregister(self._atexit)
-            self._atexit = None

@@ -2,10 +2,10 @@
 
 A board is what the real-time loop talks to: it opens, reads the raw signals (encoder
 counts and analog-input volts), writes the analog output (volts at the board, before the
-amplifier) and closes. Two backends implement it:
+amplifier) and closes. The backends (:mod:`~ballbeam.hardware.backends` finds them by name):
 
 - :class:`ballbeam.hardware.quanser.QuanserBoard`: a Quanser HIL card (the rig's Q4, or a
-  Q8-USB, QPIDe, ... through the same API) via Quanser's Python API ``quanser.hardware``;
+  Q2-USB, Q8-USB, QPIDe, ...) via Quanser's Python API ``quanser.hardware``;
 - :class:`ballbeam.twin.virtual.VirtualBoard`: the twin behind the same interface, with
   the board's converters and the amplifier, so the bridge runs end to end without a rig.
 
@@ -22,29 +22,10 @@ with code 2 when it happens before a run starts).
 
 from __future__ import annotations
 
-import re
 from abc import ABC, abstractmethod
 from typing import Any
 
-__all__ = ["BoardError", "Board", "open_board", "register_backend", "BACKENDS", "BOARD_KINDS", "QUANSER_CARD_TYPES"]
-
-#: Quanser HIL card types known to work through the same API (any other HIL card type
-#: string is passed through to ``HIL.open``).
-QUANSER_CARD_TYPES = ("q4", "q8", "q8_usb", "q2_usb", "qpid", "qpid_e", "q8_series")
-
-#: Values of ``ballbeam rig --board``.
-BOARD_KINDS = ("virtual",) + QUANSER_CARD_TYPES
-
-
-#: Board backends other than the Quanser cards, by kind: ``factory(spec, dt_s, **options) -> Board``.
-#: The virtual board is the twin's (:mod:`ballbeam.twin.virtual` registers ``"virtual"`` when
-#: imported), since hardware never imports twin.
-BACKENDS: dict[str, Any] = {}
-
-
-def register_backend(kind: str, factory) -> None:
-    """Make ``open_board(kind, ...)`` call ``factory(spec, dt_s, **options)``."""
-    BACKENDS[kind] = factory
+__all__ = ["BoardError", "Board"]
 
 
 class BoardError(Exception):
@@ -55,7 +36,7 @@ class Board(ABC):
     """One data-acquisition board as the real-time loop sees it.
 
     Use as a context manager: ``with board:`` opens it, and on every way out writes 0 V to
-    the motor output and closes it.
+    its outputs and closes it (:meth:`safe_close`).
     """
 
     #: a short name for logs and reports
@@ -69,7 +50,7 @@ class Board(ABC):
     # --- the four calls every board has ---------------------------------------------
     @abstractmethod
     def open(self) -> None:
-        """Connect to the board; the motor output is 0 V afterwards."""
+        """Connect to the board; every output is 0 V afterwards."""
 
     @abstractmethod
     def read(self) -> tuple[int, float]:
@@ -88,8 +69,10 @@ class Board(ABC):
     def is_open(self) -> bool:
         return bool(getattr(self, "_open", False))
 
-    def zero_encoder(self) -> None:
-        """Set the encoder count to zero (the beam levelled by hand, Sec. 6.1.2)."""
+    def zero_encoder(self, counts: int = 0) -> None:
+        """Set the encoder's count to ``counts`` where the shaft stands now: 0 with the beam
+        levelled by hand (Sec. 6.1.2), Quanser's ``THETA_OFF`` in counts with an SRV02 at rest
+        (:func:`~ballbeam.hardware.calibration.zero_counts`)."""
         raise BoardError(f"{self.name}: this board cannot zero its encoder")
 
     def start_clock(self, rate_Hz: float) -> bool:
@@ -114,6 +97,13 @@ class Board(ABC):
     def watchdog_stop(self) -> None:
         """Disarm the watchdog (no-op where none)."""
 
+    def enable_amplifier(self) -> None:
+        """Drive the amplifier's enable lines to their enabling levels (no-op where none). The loop
+        calls it after the watchdog is armed, whose expiry disables them again."""
+
+    def disable_amplifier(self) -> None:
+        """Drive the amplifier's enable lines to their disabling levels (no-op where none)."""
+
     def read_all(self) -> dict[str, dict[int, float]]:
         """Every input channel the board has, keyed by terminal-board (1-based) number."""
         counts, volts = self.read()
@@ -136,46 +126,14 @@ class Board(ABC):
             raise BoardError(f"{self.name}: closing failed: {'; '.join(errors)}")
 
     def safe_close(self) -> list[str]:
-        """Write 0 V and close, whatever fails; returns the errors met (empty if none)."""
+        """Write 0 V and close, whatever fails; returns the errors met (empty if none). A board that
+        shuts itself down its own way (a Quanser card: every output to 0 V, the amplifier disabled,
+        the watchdog left to expire where a 0 V write failed) does it in :meth:`close`."""
         errors: list[str] = []
-        for step in (lambda: self.write(0.0), self.close):
+        steps = ((lambda: self.write(0.0)), self.close) if self.is_open else (self.close,)
+        for step in steps:
             try:
                 step()
             except Exception as e:  # noqa: BLE001 - the board must be closed whatever happened
                 errors.append(f"{type(e).__name__}: {e}")
         return errors
-
-
-def open_board(kind: str, spec, *, dt_s: float | None = None, card_id: str = "0", plant: str | object = "twin",
-               seed: int = 0, x0_m: float = 0.0, chain=None, push=None, **kwargs) -> Board:
-    """A board of ``kind`` for the rig of ``spec`` (not yet opened: use ``with``).
-
-    Parameters
-    ----------
-    kind : str
-        ``"virtual"`` (the twin) or a Quanser HIL card type (``"q4"``, ``"q8_usb"``,
-        ``"qpid_e"``, ...).
-    spec : RigSpec
-    dt_s : float, optional
-        Control period (s); default ``1 / spec.sampling.control_rate_Hz``.
-    card_id : str
-        Quanser card identifier ("0" for the first card of its type).
-    plant, seed, x0_m, chain, push
-        Virtual board only: the plant (``"twin"``, ``"nonlinear"``, ``"linear"`` or a plant
-        object), the noise seed, the initial ball position (m), the
-        :class:`~ballbeam.twin.sim.Chain` and a :class:`~ballbeam.twin.scenario.Push`.
-
-    Raises
-    ------
-    BoardError
-        For an unknown kind.
-    """
-    dt = float(dt_s) if dt_s is not None else 1.0 / spec.sampling.control_rate_Hz
-    if kind in BACKENDS:
-        return BACKENDS[kind](spec, dt, plant=plant, seed=seed, x0_m=x0_m, chain=chain, push=push, **kwargs)
-    if kind == "virtual":
-        raise BoardError("the virtual board is not registered: import ballbeam.twin.virtual first")
-    if not isinstance(kind, str) or not re.fullmatch(r"[a-z][a-z0-9_]*", kind):
-        raise BoardError(f"unknown board {kind!r}: 'virtual' or a Quanser card type ({', '.join(QUANSER_CARD_TYPES)})")
-    from .quanser import QuanserBoard
-    return QuanserBoard(spec, card_type=kind, card_id=card_id, **kwargs)

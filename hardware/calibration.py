@@ -5,9 +5,11 @@ identification issue for where the spec's numbers come from); the conversions th
 are :mod:`ballbeam.models.convert`, shared with the twin.
 
 - Beam angle: ``theta = encoder_sign * counts * 2 pi / counts_per_rev`` (Table F.1:
-  2 pi / (1000 x 100 x 4) rad per count). The encoder counts from zero where it was
-  zeroed: the loop zeroes it at start, and the rig requires the beam levelled by hand at
-  that moment (Sec. 6.1.2).
+  2 pi / (1000 x 100 x 4) rad per count). The loop sets the encoder's count at start to
+  :func:`zero_counts`, the spec's ``electronics.encoder_zero_angle_rad`` in counts: 0 on the
+  thesis' rig, whose beam is levelled by hand at that moment (Sec. 6.1.2); on a BB01 the count
+  of Quanser's ``THETA_OFF`` (-56 deg, config_bb.m) with the servo at rest, so that theta reads
+  the servo's angle from there on, as Quanser's model reads it (encoder gain, then that bias).
 - Ball position: ``x = L (c - v / (gain supply))`` (eq. 6.1-6.2 with x from mid-beam; c the
   sensor's mid-beam fraction, ``electronics.sensor_centre_fraction``: 1/2, the BB01's 0).
 - Motor command: the controller's motor voltage (model sign: positive turns theta
@@ -23,7 +25,7 @@ from dataclasses import dataclass
 
 from ballbeam.models.convert import board_to_motor_V, counts_to_angle_rad, motor_to_board_V, sensor_volts_to_position_m
 
-__all__ = ["Calibration", "calibration_from_spec", "counts_to_theta_rad", "volts_to_x_m", "motor_to_board",
+__all__ = ["Calibration", "calibration_from_spec", "counts_to_theta_rad", "zero_counts", "volts_to_x_m", "motor_to_board",
            "board_to_motor", "encoder_step_limit_counts"]
 
 
@@ -40,6 +42,7 @@ class Calibration:
     amplifier_max_V: float
     polarity: int
     sensor_centre: float = 0.5     # the sensor's mid-beam reading, a fraction of gain x supply (BB01: 0)
+    zero_angle_rad: float = 0.0    # the measured angle where the encoder is zeroed (BB01: THETA_OFF)
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -58,12 +61,17 @@ def calibration_from_spec(spec, *, encoder_sign: int = 1) -> Calibration:
                        beam_length_m=spec.beam.length_m, sensor_supply_V=e.sensor_supply_V,
                        sensor_gain=e.sensor_amplifier_gain, amplifier_gain=e.amplifier_gain,
                        amplifier_max_V=e.amplifier_max_V, polarity=int(spec.motor_friction.polarity),
-                       sensor_centre=e.sensor_centre_fraction)
+                       sensor_centre=e.sensor_centre_fraction, zero_angle_rad=e.encoder_zero_angle_rad)
 
 
 def counts_to_theta_rad(cal: Calibration, counts: float) -> float:
     """Beam angle (rad) from encoder counts since the zero."""
     return counts_to_angle_rad(counts, cal.counts_per_rev, cal.encoder_sign)
+
+
+def zero_counts(cal: Calibration) -> int:
+    """The count the encoder is set to at its zero position: the zero angle in counts, to the nearest one."""
+    return int(round(cal.zero_angle_rad * cal.counts_per_rev / (2.0 * math.pi) * cal.encoder_sign))
 
 
 def volts_to_x_m(cal: Calibration, ai_V: float) -> float:

@@ -23,9 +23,18 @@ and the servo's load angle (what its encoder measures) ``lever_arm.servo_angle_l
 
 A spec or option may lower any of them freely. Raising one beyond the built-in spec's value
 needs ``accept=True`` (``ballbeam rig run --accept-spec-limits``). Even then the board limit
-times the amplifier gain may not exceed the spec's motor's rated voltage (nor the amplifier's
-rail), with the gain taken as the larger of the built-in rig's and the spec's: an overlay
-that lowers the gain cannot open a loophole, and one that raises it cannot either.
+times the amplifier gain may not exceed the motor's rated voltage nor the amplifier's rail,
+each the lower of the built-in spec's and the spec's, with the gain taken as the larger of the
+built-in rig's and the spec's: an overlay that lowers the gain, or raises the rated voltage
+and the rail with the board limit, cannot open a loophole.
+
+The calibration is part of the same case (:data:`CALIBRATION_FIELDS`): the stop limits are
+enforced in raw units (encoder counts, sensor volts, counts per period), computed from the
+encoder's lines and decoding, the gear ratio, the sensor's calibration, the encoder's zero and
+the motor's top speed. An overlay that changed one of them would move the stops on the real
+rig while the log still said the limits held (``encoder_lines = 10000`` on the thesis' rig lets
+the beam turn 104 deg while the log says 10.4 deg), so *changing* one, either way, needs the
+acknowledgement too.
 
 The watchdog is part of the same case: a timeout of 0 (no watchdog) or above
 :data:`MAX_WATCHDOG_S` needs the acknowledgement too.
@@ -39,7 +48,7 @@ from dataclasses import asdict, dataclass
 from ballbeam.models.spec import SpecError
 
 __all__ = ["LimitError", "HardLimits", "check_hard_limits", "ceiling_spec", "MAX_WATCHDOG_S", "CEILING_FIELDS",
-           "LEVER_CEILING_FIELDS"]
+           "LEVER_CEILING_FIELDS", "CALIBRATION_FIELDS"]
 
 #: the longest watchdog timeout allowed without the acknowledgement (s): the issue's 0.1 s, i.e.
 #: 100 periods at 1 kHz, within which the board puts its outputs to 0 V by itself
@@ -51,6 +60,11 @@ CEILING_FIELDS = ("electronics.board_command_limit_V", "limits.beam_angle_rad", 
                   "motor.peak_current_A")
 #: the lever-arm layout's further ceilings: the servo's load angle, which its encoder measures
 LEVER_CEILING_FIELDS = ("lever_arm.servo_angle_limit_rad",)
+#: fields the stop limits are computed from in raw units (calibration.py, safety.py): changing one
+#: either way needs the acknowledgement
+CALIBRATION_FIELDS = ("motor.encoder_lines", "motor.encoder_decoding", "motor.gear_ratio", "motor.max_speed_rad_s",
+                      "electronics.encoder_zero_angle_rad", "electronics.sensor_supply_V",
+                      "electronics.sensor_amplifier_gain", "electronics.sensor_centre_fraction", "beam.length_m")
 
 
 class LimitError(SpecError):
@@ -68,7 +82,7 @@ class HardLimits:
     motor_rated_voltage_V: float
     watchdog_timeout_s: float
     accepted: bool                   # --accept-spec-limits was given
-    widened: tuple[str, ...]         # fields above the built-in spec's values (only with accepted)
+    widened: tuple[str, ...]         # fields above the built-in spec's, and calibration changed (accepted only)
     ceiling: str = "thesis"          # the built-in spec whose values are the ceilings
     servo_angle_rad: float | None = None   # lever-arm layout: the servo's load-angle limit (the encoder's)
 
@@ -132,19 +146,30 @@ def check_hard_limits(spec, *, watchdog_timeout_s: float, accept: bool = False, 
     if widened and not accept:
         raise LimitError(f"the spec widens the rig's hard limits ({'; '.join(widened)}); lower them, or give "
                          f"--accept-spec-limits if the rig really allows it")
+    changed = []
+    for f in CALIBRATION_FIELDS:
+        v, built = _get(spec, f), _get(default, f)
+        if abs(v - built) > 1e-12 * max(abs(v), abs(built), 1e-300):
+            changed.append(f"{f} {v:g} (built-in {built:g})")
+    if changed and not accept:
+        raise LimitError(f"the spec changes the calibration the stop limits are computed from ({'; '.join(changed)}); "
+                         f"a real rig would then stop elsewhere than the log says: give --accept-spec-limits if this "
+                         f"calibration is the rig's")
+    widened += changed
     if wd == 0 and not accept and real_board:
         raise LimitError("--watchdog-ms 0 runs without the board's watchdog: give --accept-spec-limits to mean it")
     if wd > MAX_WATCHDOG_S and not accept and real_board:
         raise LimitError(f"a watchdog timeout of {wd * 1e3:g} ms is longer than {MAX_WATCHDOG_S * 1e3:g} ms: "
                          f"give --accept-spec-limits to mean it")
-    e = spec.electronics
-    gain = max(float(default.electronics.amplifier_gain), float(e.amplifier_gain))
+    e, d = spec.electronics, default.electronics
+    gain = max(float(d.amplifier_gain), float(e.amplifier_gain))
     board = float(e.board_command_limit_V)
-    rated = min(float(spec.motor.rated_voltage_V), float(e.amplifier_max_V))
+    rated = min(float(spec.motor.rated_voltage_V), float(default.motor.rated_voltage_V), float(e.amplifier_max_V),
+                float(d.amplifier_max_V))
     if board * gain > rated * (1 + 1e-12):
         raise LimitError(f"board limit {board:g} V x amplifier gain {gain:g} = {board * gain:g} V is above the motor's "
-                         f"rated {rated:g} V (checked with the larger of the default rig's and the spec's gain), "
-                         f"even with --accept-spec-limits")
+                         f"rated {rated:g} V (the lower of the built-in {default.builtin_name} spec's and this spec's "
+                         f"rating and rail, with the larger gain), even with --accept-spec-limits")
     return HardLimits(board_command_limit_V=board, motor_command_limit_V=board * gain,
                       beam_angle_rad=float(spec.limits.beam_angle_rad), ball_travel_m=float(spec.limits.ball_travel_m),
                       motor_rated_voltage_V=float(spec.motor.rated_voltage_V), watchdog_timeout_s=wd,

@@ -2,18 +2,17 @@
 
 :func:`run_loop` runs a runtime controller (the same object the twin runs, see
 :mod:`ballbeam.control.runtime`) on a :class:`~ballbeam.hardware.board.Board`, with its
-options in one frozen :class:`LoopOptions`. Each period it does what the rig's WinCon model did:
+options in one frozen :class:`LoopOptions`. Each period is the shared
+:class:`~ballbeam.hardware.period.Period` (the one the stepped ticker runs too), with the
+loop's own timing and I/O around it:
 
-1. wait for the period's tick (:mod:`~ballbeam.hardware.pacing`): ``task_read`` on the
-   board's hardware clock where the board has one, otherwise a monotonic clock;
-2. read the encoder counts and the sensor volts; reload the board's watchdog;
-3. calibrate to metres and radians (:mod:`~ballbeam.hardware.calibration`) and check them
-   (:meth:`SafetyLayer.check <ballbeam.hardware.safety.SafetyLayer.check>`);
-4. ``controller.step(x, theta, reference)`` -> motor volts (plus any excitation), converted to
-   board volts with the wiring polarity;
-5. :meth:`SafetyLayer.send <ballbeam.hardware.safety.SafetyLayer.send>`: limit, filter, ramp,
-   write; the value really written is what the log records;
-6. log the sample (:class:`~ballbeam.models.runlog.RunLogWriter`, flushed at least every
+1. :meth:`Period.sense <ballbeam.hardware.period.Period.sense>`: wait for the tick (the
+   board's hardware clock or a monotonic clock), read, reload the watchdog, check the
+   deadline and a stop request, calibrate, check the readings;
+2. ``controller.step(x, theta, reference)`` -> motor volts (plus any excitation);
+3. :meth:`Period.actuate <ballbeam.hardware.period.Period.actuate>`: the wiring polarity, the
+   safety layer (limit, filter, ramp), the write; the value really written is what the log records;
+4. log the sample (:class:`~ballbeam.models.runlog.RunLogWriter`, flushed at least every
    0.1 s, so a run killed mid-way leaves a readable log up to that moment).
 
 Before anything touches the board, the run's hard limits are checked
@@ -40,13 +39,15 @@ ticks; on a virtual board (``board.real_hardware`` False) a missed deadline is c
 (``deadline_misses``) and no tick is skipped. Period jitter is ``|t_k - t_(k-1) - dt|``.
 
 Ways out (docs/rig.md has the table). Normal end, a safety stop, a controller exception,
-any exception from the board or its driver, a failed log write, and the stop signals of
-:mod:`~ballbeam.hardware.stopping` all go through one ``finally`` that writes 0 V through
-the safety layer, stops the board's clock and watchdog, closes the board (a failing close is
-reported in ``board_errors``) and finishes the log with the stop record. With signal
-handling on in the main thread, the loop runs on a worker thread (every HIL call on it) and
-the main thread ends the process within about a second of a signal even if a driver call
-hangs (:func:`~ballbeam.hardware.stopping.supervise`).
+any exception from the board or its driver, a failed log write (``log_error``: only a row's
+write counts as one; any other ``OSError`` is reported as itself), and the stop signals of
+:mod:`~ballbeam.hardware.stopping` all go through one ``finally`` that runs the one shutdown
+(:func:`~ballbeam.hardware.shutdown.shutdown_board`; a failing step is reported in
+``board_errors``) and finishes the log with the stop record, on the loop's own thread. With
+signal handling on in the main thread, the loop runs on the supervisor's board thread (every
+driver call on it, the board's ``open`` included) and the main thread ends the process within
+about a second of a signal even if a driver call hangs (:class:`~ballbeam.hardware.stopping.Supervisor`);
+called on a supervisor's board thread already (``rig run``'s), it runs under that one.
 """
 
 from __future__ import annotations
@@ -61,12 +62,13 @@ import numpy as np
 from . import calibration as calib
 from .board import Board, BoardError
 from .limits import HardLimits, check_hard_limits
-from .pacing import BoardPacer, SoftPacer
-from .realtime import WindowsTimer, check_cpu, pin, raise_priority, unpin
-from .safety import FLAG_OVERRUN, FLAG_STOPPED, SafetyLayer
 from .loop_types import ALPHA_AT, LOG_COLUMNS, LoopOptions, LoopResult, alpha_of, log_columns, software_version
-from .shutdown import ignore_sigint, restore_handlers, run_meta, shutdown_board
-from .stopping import Live, in_main_thread, supervise
+from .pacing import BoardPacer, SoftPacer
+from .period import Period
+from .realtime import WindowsTimer, check_cpu, pin, raise_priority, unpin
+from .safety import FLAG_STOPPED, SafetyLayer
+from .shutdown import ignore_sigint, run_meta, shutdown_board
+from .stopping import Live, current_live, in_main_thread, restore_handlers, supervise
 
 __all__ = ["LoopOptions", "LoopResult", "run_loop", "run_scenario", "LOG_COLUMNS", "software_version", "check_cpu"]
 
@@ -123,6 +125,10 @@ def run_loop(board: Board, controller, spec, reference_m: Sequence[float], excit
             board.safe_close()
         raise
     ref, exc_l, dt, limits = prep
+    live = current_live()           # already on a supervisor's board thread (rig run's)
+    if live is not None:
+        live.real_board = bool(getattr(board, "real_hardware", True))
+        return _run(board, controller, spec, ref, exc_l, dt, o, limits, live)
     live = Live()
     live.real_board = bool(getattr(board, "real_hardware", True))
 
@@ -160,6 +166,10 @@ def _prepare(board, controller, spec, reference_m, excitation_V, o: LoopOptions)
     return ref, exc_l, dt, limits
 
 
+class _LogWriteFailed(Exception):
+    """A row could not be written to the run log (disk full, ...): the run stops with ``log_error``."""
+
+
 def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits: HardLimits, live: Live) -> LoopResult:
     n = len(ref)
     spin = float(o.spin_s) if o.spin_s is not None else math.inf   # busy-wait: see LoopOptions.spin_s
@@ -184,14 +194,12 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
     est_rows: list[list[float]] = []
     starts = [0.0] * n
 
-    request = live.request
     beat = live.beat
     writer = None
     pacer = None
+    period = None
     watchdog = False
     samples = 0
-    overruns = 0
-    misses = 0
     stop_reason, stop_detail = "completed", ""
     board_errors: list[str] = []
     prio = "normal"
@@ -204,13 +212,14 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
 
     with WindowsTimer():
         try:
-            # --- start: 0 V, encoder zeroed with the beam level, controller reset -------------
+            # --- start: 0 V, the encoder set to its zero count, controller reset ----------------
             if not board.is_open:
                 board.open()
             sl.stop(board)
             if o.cpu is not None:
                 affinity_was = pin(int(o.cpu))
-            board.zero_encoder()
+            if o.zero_encoder:
+                board.zero_encoder(calib.zero_counts(cal))
             controller.reset()
             sl.reset()
             est0 = controller.estimate() if hasattr(controller, "estimate") else {}
@@ -226,29 +235,32 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
                           o.watchdog_timeout_s, deadline_s, prio, meta, limits)
                 writer = RunLogWriter(o.log_path, columns, m, flush_every_s=0.1, overwrite=o.overwrite_log)
                 writer.open()
-                live.writer = writer
+                live.log_path = writer.path
             if gc_was:
                 gc.collect()
                 gc.disable()
-            # last, so that neither expires nor fills its buffer before the first sample
+            # last, so that neither expires nor fills its buffer before the first sample; the
+            # amplifier is enabled only once the watchdog that disables it again is armed
             if o.watchdog_timeout_s > 0:
                 watchdog = bool(board.watchdog_start(float(o.watchdog_timeout_s)))
+            board.enable_amplifier()
             if want_hw and board.start_clock(1.0 / dt):
                 pacer = BoardPacer(board, dt, o.clock)
             else:
-                pacer = SoftPacer(board, dt, o.clock, o.sleep, spin, o.realtime, skip_missed=real)
+                skip = real if o.skip_missed is None else bool(o.skip_missed)
+                pacer = SoftPacer(board, dt, o.clock, o.sleep, spin, o.realtime, skip_missed=skip)
+            period = Period(board, pacer, sl, cal, dt_s=dt, deadline_s=deadline_s, real=real, watchdog=watchdog,
+                            request=live.request, clock=o.clock)
             board_info = board.info()
             started = True
             live.set_phase("running")
 
-            # --- the loop ------------------------------------------------------------------
+            # --- the loop: the shared period (hardware/period.py), its timing and I/O around it ----
             step = controller.step
             estimate = getattr(controller, "estimate", None)
-            wait, read = pacer.wait, pacer.read
-            reload_wd = board.watchdog_reload
-            check, send, trip = sl.check, sl.send, sl.trip
-            to_x, to_th = calib.volts_to_x_m, calib.counts_to_theta_rad
-            to_board, to_motor = calib.motor_to_board, calib.board_to_motor
+            sense, actuate = period.sense, period.actuate
+            trip = sl.trip
+            to_motor = calib.board_to_motor
             write_row = writer.write_row if writer is not None else None
             on_sample = o.on_sample
             clock = o.clock
@@ -267,34 +279,16 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
                     if idle_board is not None:
                         idle_board()
                     c_idle[k - 1] = (clock() - t_i) * 1e6
-                t_serv, late, missed = wait(k)
-                counts, ai = read()
-                if watchdog and not reload_wd():
-                    trip("watchdog_expired", f"at sample {k}")
-                if late > deadline_s:
-                    if real:
-                        trip("deadline_missed", f"sample {k} served {late * 1e3:.2f} ms after its tick "
-                                                f"(deadline {deadline_s * 1e3:.2f} ms)")
-                    else:
-                        misses += 1
-                if request:
-                    trip(request["stop"], "signal received")
-                x = to_x(cal, ai)
-                th = to_th(cal, counts)
                 u_cmd = 0.0
-                if check(counts, ai, x, th) and sl.reason is None:
+                if sense(k):
                     try:
-                        u_cmd = step(x, th, ref[k]) + exc_l[k]
+                        u_cmd = step(period.x_m, period.theta_rad, ref[k]) + exc_l[k]
                     except Exception as e:  # noqa: BLE001 - any controller failure stops the run safely
                         trip("controller_error", f"{type(e).__name__}: {e}")
                         u_cmd = 0.0
-                sent = send(board, to_board(cal, u_cmd))
-                t_out = clock()
-                comp = t_out - t_serv
-                flags = sl.flags
-                if missed or late + comp > dt:
-                    flags |= FLAG_OVERRUN
-                    overruns += missed if missed else 1
+                sent = actuate(u_cmd)
+                x, th, counts, ai = period.x_m, period.theta_rad, period.counts, period.ai_V
+                late, comp, flags, t_serv = period.late_s, period.computation_s, period.flags, period.t_served
                 if estimate is not None:
                     try:
                         est = estimate()
@@ -325,7 +319,10 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
                     row = [t_k, ref[k], exc_l[k], u_cmd, sent, u_m, counts, ai, x, th, late * 1e6, comp * 1e6, *ev, flags]
                     if c_al is not None:
                         row.insert(ALPHA_AT, c_al[k])
-                    write_row(row)
+                    try:
+                        write_row(row)
+                    except OSError as e:     # the log's own failure, told apart from any other OSError
+                        raise _LogWriteFailed(f"{type(e).__name__}: {e}") from None
                 if on_sample is not None:
                     try:
                         on_sample(t_k, x, th, u_m, ref[k])
@@ -338,6 +335,8 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
                 stop_reason, stop_detail = sl.reason, sl.detail
         except KeyboardInterrupt:   # only without the supervisor (handle_signals off in the main thread)
             stop_reason, stop_detail = "interrupted", "Ctrl-C"
+        except _LogWriteFailed as e:
+            stop_reason, stop_detail = "log_error", str(e)
         except BoardError as e:
             if not started:
                 failure = e
@@ -345,10 +344,6 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
                 stop_reason, stop_detail = sl.reason, f"{sl.detail}; then {e}"
             else:
                 stop_reason, stop_detail = "board_error", str(e)
-        except OSError as e:    # the log could not be written (disk full, ...)
-            if not started:
-                failure = e
-            stop_reason, stop_detail = "log_error", f"{type(e).__name__}: {e}"
         except Exception as e:  # noqa: BLE001 - whatever else failed, the way out is the same
             if not started:
                 failure = e
@@ -358,7 +353,7 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
             prev_int = ignore_sigint()
             try:
                 shutdown_board(board, sl, pacer, board_errors)
-                if writer is not None:
+                if writer is not None:      # finished here, by the thread that writes it
                     if samples and stop_reason != "completed" and c_fl[samples - 1] & FLAG_STOPPED == 0:
                         c_fl[samples - 1] |= FLAG_STOPPED
                     try:
@@ -366,8 +361,9 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
                             writer.finish("not_started", f"{type(failure).__name__}: {failure}", samples=samples)
                         else:
                             writer.finish(stop_reason, stop_detail, samples=samples,
-                                          extra={"board_errors": list(board_errors), "overruns": overruns,
-                                                 "deadline_misses": misses})
+                                          extra={"board_errors": list(board_errors),
+                                                 "overruns": period.overruns if period else 0,
+                                                 "deadline_misses": period.deadline_misses if period else 0})
                     except Exception as e:  # noqa: BLE001
                         board_errors.append(f"finish log: {type(e).__name__}: {e}")
             finally:
@@ -378,13 +374,12 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
                     unpin(affinity_was)
                 live.set_phase("done")
     if failure is not None:
-        if isinstance(failure, BoardError) or not isinstance(failure, OSError):
-            raise failure
-        from ballbeam.models.runlog import LogError
-        raise LogError(f"{o.log_path}: cannot write the log ({failure})") from None
+        raise failure
     if samples and stop_reason != "completed" and c_fl[samples - 1] & FLAG_STOPPED == 0:
         c_fl[samples - 1] |= FLAG_STOPPED
     wall = time.perf_counter() - t_wall0
+    overruns = period.overruns if period else 0
+    misses = period.deadline_misses if period else 0
 
     m = samples
     periods = np.diff(np.asarray(starts[:m])) if m > 1 else np.zeros(0)

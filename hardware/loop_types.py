@@ -51,7 +51,9 @@ def software_version() -> str:
 
 @dataclass(frozen=True)
 class LoopOptions:
-    """How :func:`run_loop` runs (SI units; every field has the rig's default).
+    """How a board is run, by :func:`~ballbeam.hardware.loop.run_loop` or one period at a time by
+    :class:`~ballbeam.hardware.tick.Ticker` (the Gymnasium rig env's): the one options class of a rig
+    run (SI units; every field has the rig's default).
 
     Attributes
     ----------
@@ -86,9 +88,9 @@ class LoopOptions:
     clock, sleep : callables
         Time source (s) and sleep, injectable for tests.
     handle_signals : bool
-        Stop cleanly on SIGINT, SIGTERM, SIGHUP, SIGQUIT (SIGBREAK); from the main thread
-        this also runs the loop on a worker thread so that a hung driver call cannot hold
-        the process (:mod:`~ballbeam.hardware.stopping`).
+        Stop cleanly on every stop signal (:data:`~ballbeam.hardware.stopping.STOP_SIGNALS`); from
+        the main thread this runs the board's work on the supervisor's board thread, so that a hung
+        driver call cannot hold the process (:mod:`~ballbeam.hardware.stopping`).
     stop_grace_s : float
         How long after a signal the loop may take to end before the process is ended.
     hang_timeout_s : float, optional
@@ -107,6 +109,12 @@ class LoopOptions:
         sample is written and logged; it must not block. If it raises it is dropped.
     cpu : int, optional
         Pin the loop's thread to this CPU for the run (Linux; logged).
+    zero_encoder : bool
+        Set the encoder to its zero count (:func:`~ballbeam.hardware.calibration.zero_counts`) at the
+        start; False keeps the count as it is (after the sign check, which set it).
+    skip_missed : bool, optional
+        The monotonic pacer skips whole ticks that were missed (None: on a real board only; True
+        keeps a paced virtual board on the clock's grid after a pause, as the Gymnasium env does).
     """
 
     dt_s: float | None = None
@@ -131,6 +139,8 @@ class LoopOptions:
     safety: SafetyLayer | None = None
     on_sample: Callable[[float, float, float, float, float], None] | None = None
     cpu: int | None = None
+    skip_missed: bool | None = None
+    zero_encoder: bool = True
 
     def __post_init__(self):
         def pos(name, v, zero_ok=False):

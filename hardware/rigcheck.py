@@ -1,9 +1,12 @@
 """``rig check``: read every input channel of a board a number of times and say what it sees.
 
-:func:`check_board` opens the board, writes 0 V to the motor output, takes the readings and
-closes it (a failed close is a :class:`~ballbeam.hardware.board.BoardError`);
-:func:`check_report` turns the readings into the report (statistics per channel, the
-calibrated beam angle and ball position of the rig's channels, and warnings).
+:func:`check_board` opens the board (it runs on the supervisor's board thread, as every
+driver of a board does), writes 0 V to the motor output, takes the readings (a stop signal ends
+them at the next one), then, unless told not to, runs the sign check
+(:func:`~ballbeam.hardware.signcheck.sign_check`), and closes the board by the one shutdown
+(a failed close is a :class:`~ballbeam.hardware.board.BoardError`); :func:`check_report` turns
+the readings into the report (statistics per channel, the calibrated beam angle and ball
+position of the rig's channels, and warnings).
 """
 
 from __future__ import annotations
@@ -22,15 +25,54 @@ def channel_stats(v) -> dict:
     return {"mean": float(np.mean(v)), "std": float(np.std(v)), "min": float(np.min(v)), "max": float(np.max(v))}
 
 
-def check_board(board, spec, samples: int) -> dict:
-    """Open ``board``, write 0 V, read every channel ``samples`` times, close; the report."""
+def check_board(board, spec, samples: int, *, sign: bool = True, options=None, request: dict | None = None,
+                beat: list | None = None) -> dict:
+    """Open ``board``, write 0 V, read every channel ``samples`` times, the sign check (``sign``), close;
+    the report (``interrupted``: the stop reason of a signal that ended it early)."""
+    from .board import BoardError
+    from .shutdown import shutdown_board
+
     reads: list[dict] = []
-    with board:
+    request = request if request is not None else {}
+    beat = beat if beat is not None else [0]
+    report_extra: dict = {}
+    errors: list[str] = []
+    written = 0.0
+    info: dict = {}
+    try:
+        if not board.is_open:
+            board.open()
         written = board.write(0.0)
-        for _ in range(int(samples)):
+        for k in range(int(samples)):
+            if request:
+                report_extra["interrupted"] = request.get("stop", "interrupted")
+                break
+            beat[0] = k
             reads.append(board.read_all())
+        if sign and not request:
+            from .signcheck import sign_check
+            dt = 1.0 / spec.sampling.control_rate_Hz
+            sc = sign_check(board, spec, dt, options, request=request, beat=beat)
+            report_extra["sign_check"] = sc.as_dict()
+            report_extra["sign_check_message"] = sc.message(spec)
+            if request:
+                report_extra["interrupted"] = request.get("stop", "interrupted")
         info = board.info()
-    return check_report(reads, spec, written, info)
+    except BaseException:
+        if board.is_open:
+            shutdown_board(board, None, None, [])   # the error in flight is the one to report
+        raise
+    shutdown_board(board, None, None, errors)
+    if errors:
+        raise BoardError(f"{board.name}: closing failed: {'; '.join(errors)}")
+    if not reads:
+        return {"board": info, "samples": 0, "warnings": [], **report_extra}
+    report = check_report(reads, spec, written, info)
+    report.update(report_extra)
+    sc = report_extra.get("sign_check")
+    if sc is not None and sc["result"] != "pass":
+        report["warnings"].append(report_extra["sign_check_message"])
+    return report
 
 
 def check_report(reads: list[dict], spec, written_V: float, info: dict) -> dict:

@@ -1,6 +1,9 @@
-"""The way out of a rig run, shared by the loop (:mod:`~ballbeam.hardware.loop`) and the stepped
-tick (:mod:`~ballbeam.hardware.tick`): 0 V, clock and watchdog off, board closed, each step tried
-whatever the others did; Ctrl-C ignored meanwhile; and the run's metadata for its log."""
+"""The one way out of a board, for every driver of one (the loop, :mod:`~ballbeam.hardware.loop`; the
+stepped ticker, :mod:`~ballbeam.hardware.tick`, which the Gymnasium rig env drives; ``rig check``):
+0 V through the safety layer, the board's clock stopped, the board disarmed (amplifier disabled,
+0 V on every output, the watchdog stopped, or left armed to expire where a 0 V write failed) and
+closed, each step tried whatever the others did; Ctrl-C ignored meanwhile; and the run's metadata
+for its log."""
 
 from __future__ import annotations
 
@@ -10,9 +13,9 @@ import sys
 from .board import Board
 from .loop_types import software_version
 from .safety import SafetyLayer
-from .stopping import in_main_thread
+from .stopping import in_main_thread, restore_handlers
 
-__all__ = ["ignore_sigint", "restore_handlers", "shutdown_board", "run_meta"]
+__all__ = ["ignore_sigint", "restore_handlers", "shutdown_board", "disarm", "run_meta"]
 
 
 def ignore_sigint() -> dict:
@@ -26,34 +29,43 @@ def ignore_sigint() -> dict:
         return {}
 
 
-def restore_handlers(prev: dict) -> None:
-    import signal
-    for sig, h in prev.items():
+def _attempt(errors: list[str], what: str, fn) -> bool:
+    for _ in range(2):  # once more if Ctrl-C lands in the middle
         try:
-            signal.signal(sig, h if h is not None else signal.SIG_DFL)
-        except (ValueError, OSError, TypeError):
-            pass
+            fn()
+            return True
+        except KeyboardInterrupt:
+            continue
+        except Exception as e:  # noqa: BLE001
+            errors.append(f"{what}: {type(e).__name__}: {e}")
+            return False
+    return False
 
 
-def shutdown_board(board: Board, sl: SafetyLayer, pacer, errors: list[str]) -> None:
-    """0 V, clock and watchdog off, board closed: each step tried whatever the others did."""
-    def attempt(what, fn):
-        for _ in range(2):  # once more if Ctrl-C lands in the middle
-            try:
-                fn()
-                return
-            except KeyboardInterrupt:
-                continue
-            except Exception as e:  # noqa: BLE001
-                errors.append(f"{what}: {type(e).__name__}: {e}")
-                return
-
-    attempt("write 0 V", lambda: sl.stop(board))
+def disarm(board: Board, sl: SafetyLayer | None, pacer, errors: list[str]) -> None:
+    """0 V, the clock stopped, the amplifier disabled, 0 V again, and the watchdog stopped only if the
+    0 V writes succeeded (else it stays armed to expire, and the errors say so); the board stays open.
+    A board with a ``disarm`` of its own (a Quanser card: every output, and the wait for the expiry)
+    does the last three its way."""
+    ok = _attempt(errors, "write 0 V", (lambda: sl.stop(board)) if sl is not None else (lambda: board.write(0.0)))
     if pacer is not None:
-        attempt("stop clock", pacer.stop)
-    attempt("stop watchdog", board.watchdog_stop)
-    attempt("write 0 V", lambda: sl.stop(board))
-    for err in board.safe_close():       # 0 V once more, then close; a failed close is reported
+        _attempt(errors, "stop clock", pacer.stop)
+    own = getattr(board, "disarm", None)
+    if own is not None:
+        errors.extend(own())
+        return
+    _attempt(errors, "disable the amplifier", board.disable_amplifier)
+    ok = _attempt(errors, "write 0 V", lambda: board.write(0.0)) or ok
+    if ok:
+        _attempt(errors, "stop watchdog", board.watchdog_stop)
+    else:
+        errors.append("0 V could not be written: the watchdog is left armed to expire")
+
+
+def shutdown_board(board: Board, sl: SafetyLayer | None, pacer, errors: list[str]) -> None:
+    """The way out: :func:`disarm`, then close (0 V once more first); a failed close is reported."""
+    disarm(board, sl, pacer, errors)
+    for err in board.safe_close():
         errors.append(f"close: {err}")
 
 

@@ -2,91 +2,38 @@
 
 :func:`~ballbeam.hardware.loop.run_loop` owns its loop: it is handed a controller and a
 reference and runs them to the end. :class:`Ticker` gives the same periods one by one to a
-caller that computes the command itself between them, with the same pieces and the same
-order as the loop's period (hardware/loop.py):
+caller that computes the command itself between them. Both run the one period of
+:class:`~ballbeam.hardware.period.Period`; the ticker's own part is the timing and I/O around it:
 
-1. :meth:`Ticker.tick`: wait for the period's tick (:mod:`~ballbeam.hardware.pacing`: the
-   board's hardware clock or a monotonic clock), read, reload the board's watchdog, check the
-   deadline (a real board: a sample served more than ``deadline_s`` after its tick stops the
-   run; a virtual one counts it), see a stop request (a signal), calibrate
-   (:mod:`~ballbeam.hardware.calibration`) and check the readings
-   (:meth:`SafetyLayer.check <ballbeam.hardware.safety.SafetyLayer.check>`); a trip writes 0 V
-   at once;
-2. :meth:`Ticker.send`: motor volts -> board volts with the wiring polarity -> the safety layer
-   (limit, low-pass, soft start; 0 V once tripped) -> the board; the sample's row goes to the
-   run log (:class:`~ballbeam.models.runlog.RunLogWriter`) if one was asked for.
+1. :meth:`Ticker.tick`: :meth:`Period.sense <ballbeam.hardware.period.Period.sense>` (wait,
+   read, watchdog, deadline, a stop request, calibrate, check); a trip writes 0 V at once;
+2. :meth:`Ticker.send`: :meth:`Period.actuate <ballbeam.hardware.period.Period.actuate>`
+   (polarity, the safety layer, the board), and the period's row to the run log
+   (:class:`~ballbeam.models.runlog.RunLogWriter`) if one was asked for.
 
-Before anything touches the board the constructor checks the hard limits
-(:func:`~ballbeam.hardware.limits.check_hard_limits`, as ``rig run`` does: a spec widening
-them, or a watchdog off or longer than 0.1 s on a real board, needs ``accept_spec_limits``)
-and the log path (never replaced without ``overwrite_log``). :meth:`Ticker.start` brings the
-board up as the loop does (0 V, encoder zeroed, soft start restarted, the watchdog armed
-last); :meth:`Ticker.close` goes out as the loop does (0 V, clock and watchdog off, 0 V,
-close; then the log's stop record), each step tried whatever the others did.
-
-The loop itself does not use this class: its per-period code is measured and stays inlined.
+Its options are the loop's :class:`~ballbeam.hardware.loop_types.LoopOptions` (the one options
+class of a rig run). Before anything touches the board the constructor checks the hard limits
+(:func:`~ballbeam.hardware.limits.check_hard_limits`, as ``rig run`` does) and the log path
+(never replaced without ``overwrite_log``). :meth:`Ticker.start` brings the board up as the loop
+does (0 V, the encoder set to its zero count, soft start restarted, the watchdog armed last, the
+amplifier enabled after it); :meth:`Ticker.close` goes out by the one shutdown
+(:func:`~ballbeam.hardware.shutdown.shutdown_board`), then writes the log's stop record on the
+calling thread, which is the one that writes its rows (the supervisor's board thread, for the env).
 """
 
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Any, Callable, Mapping
 
 from . import calibration as calib
 from .limits import HardLimits, check_hard_limits
+from .loop_types import ALPHA_AT, LoopOptions, alpha_of, log_columns
 from .pacing import BoardPacer, SoftPacer
-from .safety import FLAG_OVERRUN, FLAG_STOPPED, SafetyLayer
-from .loop_types import ALPHA_AT, alpha_of, log_columns
+from .period import Period
+from .safety import FLAG_STOPPED, SafetyLayer
 
-__all__ = ["TickOptions", "Sample", "Ticker"]
-
-
-@dataclass(frozen=True)
-class TickOptions:
-    """How a :class:`Ticker` runs its board (the defaults are :class:`~ballbeam.hardware.loop.LoopOptions`').
-
-    ramp_s : soft start at every :meth:`Ticker.start` (s)
-    low_pass : the App. F.4.2 command low-pass
-    realtime : pace every period (False: a virtual board as fast as it goes)
-    hardware_clock : pace by the board's clock where it has one (else a monotonic clock)
-    deadline_s : on a real board, a sample served later than this after its tick stops the run
-    watchdog_timeout_s : the board's watchdog (0: off; on a real board only with ``accept_spec_limits``)
-    accept_spec_limits : the acknowledgement of widened hard limits (``rig run --accept-spec-limits``)
-    spin_s : how long before a tick the monotonic pacer stops sleeping and spins (None: the whole period)
-    skip_missed : the monotonic pacer skips whole ticks that were missed (None: on a real board only,
-        as the loop does; True keeps a paced virtual board on the clock's grid after a pause)
-    encoder_sign : see :func:`~ballbeam.hardware.calibration.calibration_from_spec`
-    log_path, overwrite_log, meta : the run log (CSV + ``.meta.json``) and extra metadata
-    clock, sleep : time source and sleep (tests)
-    """
-
-    ramp_s: float = 1.0
-    low_pass: bool = True
-    realtime: bool = True
-    hardware_clock: bool = True
-    deadline_s: float = 0.02
-    watchdog_timeout_s: float = 0.1
-    accept_spec_limits: bool = False
-    spin_s: float | None = None
-    skip_missed: bool | None = None
-    encoder_sign: int = 1
-    log_path: str | Path | None = None
-    overwrite_log: bool = False
-    meta: Mapping[str, Any] | None = None
-    clock: Callable[[], float] = time.perf_counter
-    sleep: Callable[[float], None] = time.sleep
-
-    def __post_init__(self):
-        for name in ("ramp_s", "deadline_s", "watchdog_timeout_s"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0 and (v > 0 or name != "deadline_s")):
-                raise ValueError(f"{name} must be a {'positive' if name == 'deadline_s' else 'non-negative'} "
-                                 f"finite number, got {v!r}")
-        if self.encoder_sign not in (-1, 1):
-            raise ValueError(f"encoder_sign must be -1 or +1, got {self.encoder_sign!r}")
+__all__ = ["Sample", "Ticker"]
 
 
 @dataclass(frozen=True)
@@ -112,7 +59,16 @@ class Ticker:
     spec : RigSpec
     dt_s : float
         Control period (s).
-    options : TickOptions, optional
+    options : LoopOptions, optional
+        The fields of a loop that a stepped run has: ``ramp_s``, ``low_pass``, ``realtime``,
+        ``deadline_s``, ``watchdog_timeout_s``, ``accept_spec_limits``, ``spin_s``,
+        ``skip_missed``, ``encoder_sign``, ``log_path``, ``overwrite_log``, ``meta``, ``clock``,
+        ``sleep`` (the others are the loop's own).
+    request : dict, optional
+        The stop request a signal handler fills in (the supervisor's :class:`~ballbeam.hardware.stopping.Live`);
+        default a dict of its own, filled by :meth:`request_stop`.
+    beat : list, optional
+        Where the ticker writes its period's index (the supervisor's hang check).
 
     Raises
     ------
@@ -122,8 +78,9 @@ class Ticker:
         The log path exists or cannot be written (nothing touched yet).
     """
 
-    def __init__(self, board, spec, dt_s: float, options: TickOptions | None = None):
-        o = options if options is not None else TickOptions()
+    def __init__(self, board, spec, dt_s: float, options: LoopOptions | None = None, *, request: dict | None = None,
+                 beat: list | None = None):
+        o = options if options is not None else LoopOptions()
         self.board, self.spec, self.dt_s, self.options = board, spec, float(dt_s), o
         self.real = bool(getattr(board, "real_hardware", True))
         self.limits: HardLimits = check_hard_limits(spec, watchdog_timeout_s=o.watchdog_timeout_s,
@@ -133,24 +90,34 @@ class Ticker:
             check_log_path(o.log_path, overwrite=o.overwrite_log)
         self.cal = calib.calibration_from_spec(spec, encoder_sign=o.encoder_sign)
         self.safety = SafetyLayer(spec, self.dt_s, ramp_s=o.ramp_s, low_pass=o.low_pass)
+        self.request = request if request is not None else {}
+        self.beat = beat if beat is not None else [0]
         self.watchdog = False
         self.writer = None
         self.pacer = None
+        self.period: Period | None = None
         self.k = 0                   # periods served since the board came up (the log's clock)
         self.rows = 0                # rows logged (a period whose command was sent)
         self._k_run = 0              # periods since the last start (the pacer's grid)
-        self.deadline_misses = 0
-        self.late_max_s = 0.0
-        self._request: str | None = None
+        self._misses_before = 0      # deadline misses of earlier periods objects (a start makes a new one)
+        self._late_before = 0.0
         self._last: Sample | None = None
-        self._t_served = 0.0
         self._closed = False
+        self._alpha = alpha_of(spec)
+
+    @property
+    def deadline_misses(self) -> int:
+        return self._misses_before + (self.period.deadline_misses if self.period is not None else 0)
+
+    @property
+    def late_max_s(self) -> float:
+        return max(self._late_before, self.period.late_max_s if self.period is not None else 0.0)
 
     # --- bring-up ---------------------------------------------------------------------------
     def start(self, *, zero_encoder: bool = True) -> None:
-        """0 V, the encoder zeroed (the beam level), the safety layer reset (its soft start), the
-        log opened and the watchdog armed (last, as the loop does) the first time; the pacer's
-        grid restarts, so a pause before this call is not a missed deadline."""
+        """0 V, the encoder set to its zero count (the beam level, or an SRV02 at rest), the safety layer
+        reset (its soft start), the log opened and the watchdog armed (last, as the loop does), then the
+        amplifier enabled; the pacer's grid restarts, so a pause before this call is not a missed deadline."""
         b, o = self.board, self.options
         if self._closed:
             raise RuntimeError("the ticker is closed")
@@ -158,21 +125,27 @@ class Ticker:
             b.open()
         self.safety.stop(b)
         if zero_encoder:
-            b.zero_encoder()
+            b.zero_encoder(calib.zero_counts(self.cal))
         self.safety.reset()
-        self._request = None
+        self.request.clear()
         if o.log_path is not None and self.writer is None:
             self._open_log()
         if o.watchdog_timeout_s > 0 and not self.watchdog:
             self.watchdog = bool(b.watchdog_start(float(o.watchdog_timeout_s)))
+        b.enable_amplifier()
         if self.pacer is not None:
             self.pacer.stop()
-        want_hw = bool(o.realtime and o.hardware_clock and b.hardware_clock)
-        if want_hw and b.start_clock(1.0 / self.dt_s):
+        if o.realtime and b.hardware_clock and b.start_clock(1.0 / self.dt_s):
             self.pacer = BoardPacer(b, self.dt_s, o.clock)
         else:
+            skip = self.real if o.skip_missed is None else bool(o.skip_missed)
             self.pacer = SoftPacer(b, self.dt_s, o.clock, o.sleep, math.inf if o.spin_s is None else float(o.spin_s),
-                                   o.realtime, skip_missed=self.real if o.skip_missed is None else o.skip_missed)
+                                   o.realtime, skip_missed=skip)
+        if self.period is not None:
+            self._misses_before += self.period.deadline_misses
+            self._late_before = max(self._late_before, self.period.late_max_s)
+        self.period = Period(b, self.pacer, self.safety, self.cal, dt_s=self.dt_s, deadline_s=o.deadline_s,
+                             real=self.real, watchdog=self.watchdog, request=self.request, clock=o.clock)
         self._k_run = 0
 
     def _open_log(self) -> None:
@@ -180,80 +153,47 @@ class Ticker:
 
         from .shutdown import run_meta
         o = self.options
-        pacing = "hardware_clock" if (o.realtime and o.hardware_clock and self.board.hardware_clock) else \
+        pacing = "hardware_clock" if (o.realtime and self.board.hardware_clock) else \
             ("monotonic" if o.realtime else "none")
         extra = {"controller": "stepped (hardware.tick.Ticker)", **dict(o.meta or {})}
         m = run_meta(self.spec, self, self.board.info(), self.cal, self.safety, self.dt_s, 0, False, pacing,
-                  o.watchdog_timeout_s, o.deadline_s, "normal", extra, self.limits)
-        self._alpha = alpha_of(self.spec)
+                     o.watchdog_timeout_s, o.deadline_s, "normal", extra, self.limits)
         self.writer = RunLogWriter(o.log_path, log_columns(self.spec) + ["flags"], m, flush_every_s=0.1,
                                    overwrite=o.overwrite_log)
         self.writer.open()
 
     # --- one period ---------------------------------------------------------------------------
     def request_stop(self, reason: str = "terminated") -> None:
-        """Stop at the next period (what a signal handler calls: it touches no board)."""
-        if self._request is None:
-            self._request = reason
+        """Stop at the next period (a stop request, as a signal's handler makes one: it touches no board)."""
+        if not self.request:
+            self.request.update({"stop": reason})
 
     def tick(self) -> Sample:
         """Wait for the period's tick, read and check; 0 V at once on any trip."""
-        b, sl = self.board, self.safety
-        t_serv, late, missed = self.pacer.wait(self._k_run)
-        self._t_served = t_serv
-        self._missed = missed
+        p = self.period
         k = self.k
-        try:
-            counts, ai = self.pacer.read()
-        except Exception as exc:  # noqa: BLE001 - any board failure stops the motor
-            sl.trip("board_error", f"{type(exc).__name__}: {exc}")
-            counts, ai = math.nan, math.nan
-        if self.watchdog and sl.reason is None:
-            try:
-                if not b.watchdog_reload():
-                    sl.trip("watchdog_expired", f"at sample {k}")
-            except Exception as exc:  # noqa: BLE001
-                sl.trip("board_error", f"watchdog reload: {type(exc).__name__}: {exc}")
-        if late > self.options.deadline_s:
-            if self.real:
-                sl.trip("deadline_missed", f"sample {k} served {late * 1e3:.2f} ms after its tick "
-                                           f"(deadline {self.options.deadline_s * 1e3:.2f} ms)")
-            else:
-                self.deadline_misses += 1
-        if self._request is not None:
-            sl.trip(self._request, "signal received")
-        self.late_max_s = max(self.late_max_s, late)
-        x = calib.volts_to_x_m(self.cal, ai)
-        th = calib.counts_to_theta_rad(self.cal, counts)
-        ok = sl.check(counts, ai, x, th) and sl.reason is None
+        self.beat[0] = k
+        ok = p.sense(self._k_run)
         if not ok:
             self.stop()
         self._k_run += 1
         self.k = k + 1
-        self._last = s = Sample(k, counts, ai, x, th, late, ok)
+        self._last = s = Sample(k, p.counts, p.ai_V, p.x_m, p.theta_rad, p.late_s, ok)
         return s
 
     def send(self, motor_V: float, reference_m: float = math.nan) -> float:
         """Motor volts through the safety layer to the board (0 V once tripped); returns the board
         volts really written, and logs the period's row."""
-        b, sl = self.board, self.safety
-        try:
-            sent = sl.send(b, calib.motor_to_board(self.cal, motor_V))
-        except Exception as exc:  # noqa: BLE001 - a failed write stops the run
-            sl.trip("board_error", f"{type(exc).__name__}: {exc}")
+        p, sl = self.period, self.safety
+        sent = p.actuate(motor_V)
+        if sl.reason is not None:
             self.stop()
-            sent = 0.0
         w = self.writer
         if w is not None and self._last is not None:
             s = self._last
-            comp = self.options.clock() - self._t_served
-            flags = sl.flags
-            if self._missed or s.late_s + comp > self.dt_s:
-                flags |= FLAG_OVERRUN
-            if sl.reason is not None:
-                flags |= FLAG_STOPPED
+            flags = p.flags | (FLAG_STOPPED if sl.reason is not None else 0)
             row = [s.k * self.dt_s, reference_m, 0.0, motor_V, sent, self.motor_V(sent), s.counts, s.ai_V,
-                   s.x_m, s.theta_rad, s.late_s * 1e6, comp * 1e6, flags]
+                   s.x_m, s.theta_rad, s.late_s * 1e6, p.computation_s * 1e6, flags]
             if self._alpha is not None:
                 row.insert(ALPHA_AT, self._alpha(s.theta_rad))
             w.write_row(row)
@@ -270,18 +210,12 @@ class Ticker:
 
     # --- ways out -----------------------------------------------------------------------------
     def pause(self) -> list[str]:
-        """For a wait of unbounded length (a person placing the ball): 0 V, the board's clock and
-        watchdog off, the board open; :meth:`start` arms them again. Returns the errors met."""
+        """For a wait of unbounded length (a person placing the ball): the one disarm of
+        :func:`~ballbeam.hardware.shutdown.disarm` (0 V, clock stopped, amplifier disabled, watchdog
+        stopped or left to expire), the board open; :meth:`start` arms them again. Returns the errors met."""
+        from .shutdown import disarm
         errors: list[str] = []
-        b = self.board
-        for what, fn in (("write 0 V", lambda: self.safety.stop(b)),
-                         ("stop clock", self.pacer.stop if self.pacer is not None else (lambda: None)),
-                         ("stop watchdog", b.watchdog_stop if self.watchdog else (lambda: None)),
-                         ("write 0 V", lambda: self.safety.stop(b))):
-            try:
-                fn()
-            except Exception as exc:  # noqa: BLE001 - every step is tried
-                errors.append(f"{what}: {type(exc).__name__}: {exc}")
+        disarm(self.board, self.safety, self.pacer, errors)
         self.pacer = None
         self.watchdog = False
         return errors
@@ -294,7 +228,7 @@ class Ticker:
             pass
 
     def close(self, stop_reason: str | None = None, stop_detail: str = "") -> list[str]:
-        """The loop's way out: 0 V, clock and watchdog off, 0 V and close, then the log's stop record
+        """The one way out (:func:`~ballbeam.hardware.shutdown.shutdown_board`), then the log's stop record
         (``stop_reason`` default: the safety layer's, or ``completed``). Returns the errors met."""
         if self._closed:
             return []

@@ -75,10 +75,10 @@
       </body>
 
       <!-- the SRV02 output shaft, 0.1 (link) below and r_arm = 0.0254 back from the beam's end;
-           armature Jeq = Kg^2 Jm eta_g + Jg = 0.00208417919292 (config_servo.m:155), damping Beq -->
+           armature Jeq = Kg^2 Jm eta_g + Jg = 0.00177276470297 (config_servo.m:155), damping Beq -->
       <body name="arm" pos="0.187325 0.0425 0.1">
         <inertial pos="0.0127 0 0" mass="0.005" diaginertia="1e-09 1.07526666667e-06 1.07526666667e-06"/>
-        <joint name="servo" type="hinge" axis="0 1 0" armature="0.00208417919292" damping="0.015" frictionloss="0"/>
+        <joint name="servo" type="hinge" axis="0 1 0" armature="0.00177276470297" damping="0.015" frictionloss="0"/>
         <geom name="arm" class="lever" fromto="0 0 0 0.0254 0 0"/>
         <body name="link" pos="0.0254 0 0">
           <inertial pos="0 0 0.05" mass="0.005"

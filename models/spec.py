@@ -37,7 +37,7 @@ class SpecError(ValueError):
 
 
 def _f(unit: str, check: str = "positive") -> Any:
-    """A spec field of a unit and a constraint (positive, nonnegative, sign, count, channel)."""
+    """A spec field of a unit and a constraint (positive, nonnegative, real, sign, count, channel, mask)."""
     return field(metadata={"unit": unit, "check": check})
 
 
@@ -124,6 +124,13 @@ class Electronics:
     encoder_channel: int = _f("1", "channel")
     position_input_channel: int = _f("1", "channel")
     motor_output_channel: int = _f("1", "channel")
+    #: the measured angle at which the encoder is zeroed (rad): 0 where the beam is levelled by hand (the
+    #: thesis' rig), Quanser's ``THETA_OFF`` where the SRV02 is zeroed at rest (the BB01's, -56 deg)
+    encoder_zero_angle_rad: float = _f("rad", "real")
+    #: digital outputs that enable the amplifier, as a bit mask of terminal-board lines (bit k: output
+    #: k + 1; 0: none), and the level of each that enables it (bit k set: high)
+    amplifier_enable_lines: int = _f("1", "mask")
+    amplifier_enable_levels: int = _f("1", "mask")
 
 
 @dataclass(frozen=True)
@@ -340,7 +347,7 @@ def _check(where: str, dotted: str, v: Any, check: str) -> float | int:
         raise SpecError(f"{where}: field {dotted}: expected a number, got {type(v).__name__} {v!r}")
     if not math.isfinite(v):
         raise SpecError(f"{where}: field {dotted}: must be finite, got {v!r}")
-    if check in ("count", "channel", "sign"):
+    if check in ("count", "channel", "sign", "mask"):
         if float(v) != int(v):
             raise SpecError(f"{where}: field {dotted}: must be a whole number, got {v!r}")
         v = int(v)
@@ -348,6 +355,8 @@ def _check(where: str, dotted: str, v: Any, check: str) -> float | int:
             raise SpecError(f"{where}: field {dotted}: must be -1 or +1, got {v}")
         if check in ("count", "channel") and v < 1:
             raise SpecError(f"{where}: field {dotted}: must be at least 1, got {v}")
+        if check == "mask" and not 0 <= v < 1 << 32:
+            raise SpecError(f"{where}: field {dotted}: must be a bit mask from 0 to 2^32 - 1, got {v}")
         return v
     v = float(v)
     if check == "positive" and not v > 0:
@@ -407,6 +416,10 @@ def _check_consistency(spec: RigSpec, where: str) -> None:
         raise SpecError(f"{where}: field limits.ball_travel_m: beyond the beam's half length")
     if spec.limits.beam_angle_rad >= math.pi / 2:
         raise SpecError(f"{where}: field limits.beam_angle_rad: must be below pi/2")
+    e = spec.electronics
+    if e.amplifier_enable_levels & ~e.amplifier_enable_lines:
+        raise SpecError(f"{where}: field electronics.amplifier_enable_levels: sets a level for a line that is not "
+                        f"in electronics.amplifier_enable_lines")
     if spec.electronics.board_command_limit_V > spec.electronics.board_ao_range_V:
         raise SpecError(f"{where}: field electronics.board_command_limit_V: beyond the board's output range")
 

@@ -17,7 +17,8 @@ sys.path.insert(0, str(Path(__file__).parent))
 from fake_quanser import FakeRig, install, uninstall  # noqa: E402
 
 from ballbeam.hardware import calibration as calib  # noqa: E402
-from ballbeam.hardware.board import BoardError, open_board  # noqa: E402
+from ballbeam.hardware.backends import open_board
+from ballbeam.hardware.board import BoardError  # noqa: E402
 from ballbeam.hardware.limits import LEVER_CEILING_FIELDS, LimitError, ceiling_spec, check_hard_limits  # noqa: E402
 from ballbeam.hardware.loop import LoopOptions, run_loop  # noqa: E402
 from ballbeam.hardware.safety import SafetyLayer  # noqa: E402
@@ -155,6 +156,7 @@ def test_cli_rig_run_bb01_refuses_a_thesis_preset_in_one_line(capsys):
 
 # --- rig run on the SRV02 rigs' Quanser cards ---------------------------------------------------
 def test_bb01_runs_on_a_q2_usb(q2, tmp_path, capsys):
+    q2.motor = (0, -4.0)     # the servo as Quanser's code has it wired: positive DAC volts turn theta negative
     log = tmp_path / "q2.csv"
     rc = main(["rig", "run", "--spec", "bb01", "--board", "q2_usb", "--duration", "0.3", "--reference", "0.0",
                "--log", str(log), "--json"])
@@ -162,9 +164,16 @@ def test_bb01_runs_on_a_q2_usb(q2, tmp_path, capsys):
     assert rc == 0 and out["samples"] == 30 and out["board"] == "quanser:q2_usb:0"
     names = q2.names()
     assert q2.calls[0] == ("open", ("q2_usb", "0")) and names[-1] == "close" and q2.writes[-1] == 0.0
-    # both analog outputs get a 0 V expiry state; the rig's channels are the card's first (0-based 0)
+    # both analog outputs get a 0 V expiry state and 0 V at bring-up and exit; the rig's channels are the
+    # card's first (0-based 0); the VoltPAQ's enable lines (digital outputs 0-3) go high only after the
+    # watchdog is armed, with a low (disabling) expiry state, and low again before close
     assert set(q2.analog_expiry) == {0, 1}
-    assert {tuple(c[1][0]) for c in q2.calls if c[0] == "write_analog"} == {(0,)}
+    assert {tuple(c[1][0]) for c in q2.calls if c[0] == "write_analog"} == {(0,), (0, 1)}
+    dig = [i for i, n in enumerate(names) if n == "write_digital"]
+    assert [q2.calls[i][1][2] for i in dig][:1] == [[0, 0, 0, 0]] and q2.calls[dig[-1]][1][2] == [0, 0, 0, 0]
+    first_high = next(i for i in dig if q2.calls[i][1][2] == [1, 1, 1, 1])
+    assert names.index("watchdog_start") < first_high and q2.digital_expiry == {0: 0, 1: 0, 2: 0, 3: 0}
+    assert q2.digital_out == {0: 0, 1: 0, 2: 0, 3: 0} and dig[-1] < len(names) - 1
     meta, _ = read_log(log)
     assert meta["board"]["card_type"] == "q2_usb"
 
@@ -199,7 +208,8 @@ def test_check_reads_the_q2_usbs_two_channels(q2, capsys):
     L = load_spec("bb01").beam.length_m
     q2.analog_in.update({0: -1.0, 1: 3.0})
     q2.encoder.update({0: 400})
-    assert main(["rig", "check", "--spec", "bb01", "--board", "q2_usb", "--samples", "3", "--json"]) == 0
+    assert main(["rig", "check", "--spec", "bb01", "--board", "q2_usb", "--samples", "3", "--json",
+                 "--skip-sign-check"]) == 0
     rep = json.loads(capsys.readouterr().out)
     assert set(rep["analog_V"]) == {"1", "2"} and set(rep["encoder_counts"]) == {"1", "2"}
     assert rep["x_m"] == pytest.approx(L / 10) and not rep["warnings"]
@@ -224,7 +234,8 @@ def test_closed_form_beam_angle_is_the_models_linkage():
     for th in np.linspace(-lim, lim, 15):
         assert beam_angle_rad(geo, th) == pytest.approx(lm.solve_linkage(ix, th)[0], abs=1e-12)
     assert beam_angle_rad(geo, 0.0) == pytest.approx(0.0, abs=1e-15)
-    # the spec's beam limit is the first-order asin(r sin(56 deg) / L): the exact linkage, whose link tilts, is
-    # within 3 % of it at either end of the servo's range (measured 2.7 % at +56 deg)
-    for th in (lim, -lim):
-        assert abs(beam_angle_rad(geo, th)) == pytest.approx(bb.limits.beam_angle_rad, rel=0.03)
+    # the spec's beam limit is the modelled linkage's at the servo limit, the larger of its two ends (+0.0509
+    # rad at +56 deg, -0.0482 at -56: the link tilts), not the first-order asin(r sin(56 deg) / L) = 0.0495
+    ends = [beam_angle_rad(geo, th) for th in (lim, -lim)]
+    assert bb.limits.beam_angle_rad == pytest.approx(max(abs(a) for a in ends), rel=1e-12)
+    assert ends[0] > 0 > ends[1] and abs(ends[0]) != pytest.approx(abs(ends[1]), rel=0.02)

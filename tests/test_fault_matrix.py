@@ -20,7 +20,8 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 from fake_quanser import HIL, FakeRig, HILError, fake_quanser, install, uninstall  # noqa: E402,F401
 
-from ballbeam.hardware.board import BoardError, open_board  # noqa: E402
+from ballbeam.hardware.backends import open_board
+from ballbeam.hardware.board import BoardError  # noqa: E402
 from ballbeam.hardware.loop import LoopOptions, run_loop  # noqa: E402
 from ballbeam.models.runlog import read_log  # noqa: E402
 
@@ -54,7 +55,10 @@ def _run(spec, tmp_path, n=200, **kw):
 
 def _safe_end(rig, r, log):
     assert rig.writes and all(abs(v) <= LIMIT_V for v in rig.writes)
-    assert rig.writes[-1] == 0.0
+    # every output at 0 V at the end: the last write, or an expired watchdog's expiry state
+    assert all(v == 0.0 for v in rig.analog_out.values()) and set(rig.analog_out) == set(range(rig.n_ao))
+    if not rig.watchdog_expired:
+        assert rig.writes[-1] == 0.0
     assert rig.names()[-1] == "close" and not rig.is_open
     meta, data = read_log(log)
     assert len(data["t"]) == r.samples
@@ -123,7 +127,8 @@ def test_close_error_is_reported(spec, fake_quanser, tmp_path, capsys):
 def test_close_error_is_a_nonzero_exit(fake_quanser, tmp_path, capsys):
     from ballbeam.tools.cli import main
     fake_quanser.fail["close"] = "always"
-    rc = main(["rig", "run", "--board", "q4", "--duration", "0.05", "--log", str(tmp_path / "c.csv")])
+    rc = main(["rig", "run", "--board", "q4", "--duration", "0.05", "--log", str(tmp_path / "c.csv"),
+               "--skip-sign-check"])
     err = capsys.readouterr().err
     assert rc == 1 and "close" in err and "Traceback" not in err
 
@@ -131,7 +136,7 @@ def test_close_error_is_a_nonzero_exit(fake_quanser, tmp_path, capsys):
 def test_check_close_error_is_one_line_exit_2(fake_quanser, capsys):
     from ballbeam.tools.cli import main
     fake_quanser.fail["close"] = "always"
-    rc = main(["rig", "check", "--board", "q4", "--samples", "3"])
+    rc = main(["rig", "check", "--board", "q4", "--samples", "3", "--skip-sign-check"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "clos" in err and "\n" not in err
 
@@ -192,4 +197,5 @@ def test_watchdog_expires_on_its_own_when_the_loop_stalls(spec, tmp_path):
         uninstall()
     assert r.stop_reason == "watchdog_expired"
     assert rig.expiries and all(v == 0.0 for v in rig.expiries[0].values()) and len(rig.expiries[0]) == 4
-    assert rig.analog_out[AO] == 0.0 and rig.writes[-1] == 0.0 and rig.names()[-1] == "close"
+    assert all(v == 0.0 for v in rig.analog_out.values()) and rig.names()[-1] == "close"
+    assert "watchdog_clear" not in rig.names()[2:]       # the expiry is left for the next open to clear

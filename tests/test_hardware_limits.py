@@ -52,11 +52,16 @@ def test_board_limit_times_gain_is_capped_even_when_accepted(default):
     with pytest.raises(LimitError, match="rated"):
         check_hard_limits(default.with_values({"electronics.amplifier_gain": 6.0}), watchdog_timeout_s=0.1,
                           accept=True, default=default)
-    # a motor rated 48 V (and an amplifier rail to match), acknowledged: 9.6 V x 5 = 48 V passes
+    # an overlay claiming a motor rated 48 V and an amplifier rail to match cannot lift the cap either, even
+    # acknowledged: the built-in rig's motor is rated 24 V (Table C.1), and 9.6 V x 5 = 48 V would be twice it
     big = default.with_values({"motor.rated_voltage_V": 48.0, "electronics.amplifier_max_V": 48.0,
                                "electronics.board_command_limit_V": 9.6})
-    lim = check_hard_limits(big, watchdog_timeout_s=0.1, accept=True, default=default)
-    assert lim.motor_command_limit_V == pytest.approx(48.0) and len(lim.widened) == 3 and "WIDENED" in lim.describe()
+    with pytest.raises(LimitError, match="rated 24 V"):
+        check_hard_limits(big, watchdog_timeout_s=0.1, accept=True, default=default)
+    # what the flag does widen, within that cap: the beam's angle limit and the rail
+    wide = default.with_values({"limits.beam_angle_rad": 0.7, "electronics.amplifier_max_V": 48.0})
+    lim = check_hard_limits(wide, watchdog_timeout_s=0.1, accept=True, default=default)
+    assert lim.motor_command_limit_V == pytest.approx(24.0) and len(lim.widened) == 2 and "WIDENED" in lim.describe()
 
 
 @pytest.mark.parametrize("wd,ok", [(0.0, False), (0.001, True), (MAX_WATCHDOG_S, True), (0.1001, False), (1.0, False)])

@@ -15,7 +15,8 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 from fake_quanser import HIL, FakeRig, HILError, fake_quanser, install, uninstall  # noqa: E402,F401
 
-from ballbeam.hardware.board import BoardError, open_board  # noqa: E402
+from ballbeam.hardware.backends import open_board
+from ballbeam.hardware.board import BoardError  # noqa: E402
 from ballbeam.hardware.limits import LimitError  # noqa: E402
 from ballbeam.hardware.loop import LoopOptions, run_loop  # noqa: E402
 from ballbeam.hardware.quanser import INSTALL_HINT  # noqa: E402
@@ -56,11 +57,15 @@ def _run(spec, rig, tmp_path, n=100, ctrl=None, **kw):
 
 
 def _assert_safe_end(rig, r, log):
-    """0 V is the last thing written to the motor output, the card is closed last, the log is whole."""
-    assert rig.writes[-1] == 0.0
+    """Every output is at 0 V at the end (the last write, or an expired watchdog's expiry state), the
+    card is closed last, the log is whole."""
+    assert all(v == 0.0 for v in rig.analog_out.values()) and set(rig.analog_out) == set(range(rig.n_ao))
     assert rig.names()[-1] == "close" and rig.closed == 1 and not rig.is_open
-    last_write = max(i for i, (nm, _) in enumerate(rig.calls) if nm == "write_analog")
-    assert rig.calls[last_write][1] == ([AO], 1, [0.0])
+    if not rig.watchdog_expired:
+        assert rig.writes[-1] == 0.0
+        last_write = max(i for i, (nm, _) in enumerate(rig.calls) if nm == "write_analog")
+        chans, _, volts = rig.calls[last_write][1]
+        assert AO in chans and all(v == 0.0 for v in volts)
     _, data = read_log(log)
     assert len(data["t"]) == r.samples
 
@@ -82,15 +87,15 @@ def test_calls_the_api_as_documented(spec, fake_quanser, tmp_path):
     assert r.completed and r.samples == n
     names = rig.names()
     calls = rig.calls
-    # the Q4 bring-up of QUARC's generated code (docs/rig.md): open, clear the watchdog (nothing
-    # to clear here: refused and ignored), +-10 V output ranges, 0 V, 4X quadrature
+    # the bring-up of QUARC's generated code (docs/rig.md): open, clear the watchdog (nothing to
+    # clear: nothing happens), +-10 V output ranges, 0 V on EVERY output, 4X quadrature
     assert names[:5] == ["open", "watchdog_clear", "set_analog_output_ranges", "write_analog",
                          "set_encoder_quadrature_mode"]
     assert calls[0] == ("open", ("q4", "0"))
     assert calls[2][1] == ([0, 1, 2, 3], 4, [-10.0] * 4, [10.0] * 4) and rig.ao_ranges[AO] == (-10.0, 10.0)
-    assert calls[3] == ("write_analog", ([AO], 1, [0.0]))
+    assert calls[3] == ("write_analog", ([0, 1, 2, 3], 4, [0.0] * 4))
     assert calls[4][1] == ([ENC], 1, [4]) and rig.encoder_mode[ENC].name == "X4"
-    # the encoder zeroed before the task starts
+    # the encoder set to its zero count (0 on the thesis' rig) before the task starts
     assert ("set_encoder_counts", ([ENC], 1, [0])) in calls
     assert names.index("set_encoder_counts") < names.index("task_start")
     # the watchdog: 0 V on expiry on all four outputs, every digital output tristate, then started
@@ -109,14 +114,20 @@ def test_calls_the_api_as_documented(spec, fake_quanser, tmp_path):
     reads = [c for c in calls if c[0] == "task_read"]
     assert len(reads) == n and all(c[1][1] == 1 for c in reads)
     assert r.pacing == "hardware_clock" and r.watchdog
-    # only the motor output is ever written, within +-4.8 V (App. F.4.2); 5 V at the motor is -1 V at the board
-    assert {tuple(c[1][0]) for c in calls if c[0] == "write_analog"} == {(AO,)}
+    # while running, only the motor output is written, within +-4.8 V (App. F.4.2); 5 V at the motor is
+    # -1 V at the board; the other outputs only ever get 0 V (bring-up and exit)
+    first_read, last_read = names.index("task_read"), len(names) - 1 - names[::-1].index("task_read")
+    assert {tuple(c[1][0]) for c in calls[first_read:last_read] if c[0] == "write_analog"} == {(AO,)}
+    assert all(v == 0.0 for c in calls if c[0] == "write_analog" and c[1][0] != [AO] for v in c[1][2])
     assert all(abs(v) <= 4.8 for v in rig.writes)
     assert -1.0 in [round(v, 12) for v in rig.writes]
-    # the way out: task stopped and deleted, watchdog stopped, 0 V, close
-    tail = [nm for nm in names[names.index("task_stop"):]]
+    # the way out: task stopped and deleted, 0 V on every output, watchdog stopped (after the 0 V), close;
+    # no watchdog_clear at the end
+    tail = names[names.index("task_stop"):]
     assert tail[:2] == ["task_stop", "task_delete"]
-    assert names.index("watchdog_stop") > names.index("task_delete")
+    i_zero = names.index("write_analog", names.index("task_delete"))
+    assert calls[i_zero][1] == ([0, 1, 2, 3], 4, [0.0] * 4) and i_zero < names.index("watchdog_stop")
+    assert "watchdog_clear" not in tail
     _assert_safe_end(rig, r, log)
     meta, _ = read_log(log)
     assert meta["board"]["card_type"] == "q4" and meta["pacing_requested"] == "hardware_clock"
@@ -125,14 +136,16 @@ def test_calls_the_api_as_documented(spec, fake_quanser, tmp_path):
 def test_card_type_id_and_channels_are_selectable(spec, fake_quanser, tmp_path):
     spec2 = spec.with_values({"electronics.encoder_channel": 2, "electronics.position_input_channel": 3,
                               "electronics.motor_output_channel": 2})
-    fake_quanser.q_series, fake_quanser.n_ao = False, 8   # a Q8-USB: eight outputs, not a Q-series card
+    rig = FakeRig.card("q8_usb")
+    install(rig)
+    fake_quanser = rig
     board = open_board("q8_usb", spec2, card_id="1")
     run_loop(board, Hold(), spec2, reference_m=np.zeros(10), options=LoopOptions(ramp_s=0.0, handle_signals=False))
     calls = fake_quanser.calls
     assert calls[0] == ("open", ("q8_usb", "1"))
     tcr = calls[fake_quanser.names().index("task_create_reader")][1]
     assert tcr[1] == [2] and tcr[3] == [1]
-    assert {tuple(c[1][0]) for c in calls if c[0] == "write_analog"} == {(1,)}
+    assert {tuple(c[1][0]) for c in calls if c[0] == "write_analog"} == {(1,), tuple(range(8))}
 
 
 def test_falls_back_to_the_monotonic_clock(spec, tmp_path):
@@ -185,7 +198,7 @@ FAULTS = {
     "ctrl_c": (lambda rig: rig.raise_on.__setitem__("task_read", (20, KeyboardInterrupt())), None, "interrupted"),
     "missed_deadline": (lambda rig: (setattr(rig, "pace", True), rig.stall.__setitem__(20, 0.05)), None,
                         "deadline_missed"),
-    "watchdog_expired": (lambda rig: setattr(rig, "script", lambda r, k: setattr(r, "watchdog_expired", k >= 20)),
+    "watchdog_expired": (lambda rig: setattr(rig, "script", lambda r, k: r.expire() if k == 20 else None),
                          None, "watchdog_expired"),
 }
 
@@ -199,9 +212,9 @@ def test_every_fault_ends_with_zero_volts_and_the_board_closed(spec, fake_quanse
     assert r.stop_reason == reason, r.stop_detail
     assert r.samples < 200
     _assert_safe_end(rig, r, log)
-    if fault == "watchdog_expired":   # an expired watchdog locks the outputs: cleared before the final 0 V
+    if fault == "watchdog_expired":   # the expiry put the outputs to 0 V; the way out does not clear it
         names = rig.names()
-        assert names.index("watchdog_clear") < len(names) - 1 - names[::-1].index("write_analog")
+        assert "watchdog_clear" not in names[2:] and rig.watchdog_expired
 
 
 def test_board_that_cannot_be_written_is_still_closed(spec, fake_quanser, tmp_path):
@@ -232,7 +245,7 @@ def test_check_reads_every_channel(spec, fake_quanser, capsys):
     from ballbeam.tools.cli import main
     fake_quanser.analog_in.update({0: 4.5, 1: 1.0, 2: 2.0, 3: 3.0})
     fake_quanser.encoder.update({3: 1234})
-    rc = main(["rig", "check", "--board", "q4", "--samples", "5", "--json"])
+    rc = main(["rig", "check", "--board", "q4", "--samples", "5", "--json", "--skip-sign-check"])
     import json
     rep = json.loads(capsys.readouterr().out)
     assert rc == 0

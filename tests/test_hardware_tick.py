@@ -18,7 +18,8 @@ import pytest
 
 from ballbeam.hardware.limits import LimitError
 from ballbeam.hardware.loop import LOG_COLUMNS, LoopOptions, run_loop
-from ballbeam.hardware.tick import Ticker, TickOptions
+from ballbeam.hardware.loop_types import LoopOptions
+from ballbeam.hardware.tick import Ticker
 from ballbeam.models.runlog import LogError, read_log
 from ballbeam.twin.virtual import VirtualBoard
 
@@ -49,7 +50,7 @@ def test_stepping_a_ticker_is_run_loop_bit_for_bit(spec):
     ctrl = _ctrl(spec)
     ctrl.reset()
     t = Ticker(VirtualBoard(spec, DT, plant="nonlinear", seed=5, noise_samples=n), spec, DT,
-               TickOptions(realtime=False, ramp_s=0.2))
+               LoopOptions(realtime=False, ramp_s=0.2))
     t.start()
     xs, ths, sent = [], [], []
     for k in range(n):
@@ -74,13 +75,13 @@ def test_hard_limits_and_log_path_are_refused_before_the_board_is_touched(spec, 
     existing = tmp_path / "run.csv"
     existing.write_text("t,u,x,theta\n")
     with pytest.raises(LogError):
-        Ticker(b, spec, DT, TickOptions(log_path=existing))
+        Ticker(b, spec, DT, LoopOptions(log_path=existing))
     assert b.plant is None and existing.read_text() == "t,u,x,theta\n"
 
 
 def test_a_trip_writes_0_V_at_once_and_keeps_it(spec):
     b = Recording(spec, DT, plant="nonlinear", x0_m=0.3)
-    t = Ticker(b, spec, DT, TickOptions(realtime=False, ramp_s=0.0))
+    t = Ticker(b, spec, DT, LoopOptions(realtime=False, ramp_s=0.0))
     t.start()
     s = t.tick()
     t.send(20.0)
@@ -97,7 +98,7 @@ def test_a_trip_writes_0_V_at_once_and_keeps_it(spec):
 
 def test_a_stop_request_trips_at_the_next_period(spec):
     b = Recording(spec, DT, plant="nonlinear")
-    t = Ticker(b, spec, DT, TickOptions(realtime=False, ramp_s=0.0))
+    t = Ticker(b, spec, DT, LoopOptions(realtime=False, ramp_s=0.0))
     t.start()
     t.tick()
     t.send(3.0)
@@ -111,7 +112,7 @@ def test_a_stop_request_trips_at_the_next_period(spec):
 
 def test_the_log_is_the_loops_format_with_its_stop_record(spec, tmp_path):
     log = tmp_path / "gym.csv"
-    t = Ticker(Recording(spec, DT, plant="nonlinear"), spec, DT, TickOptions(realtime=False, log_path=log))
+    t = Ticker(Recording(spec, DT, plant="nonlinear"), spec, DT, LoopOptions(realtime=False, log_path=log))
     t.start()
     for k in range(50):
         s = t.tick()
@@ -129,15 +130,15 @@ def test_q4_bring_up_watchdog_and_way_out_over_the_fake_driver(spec):
     sys.path.insert(0, str(Path(__file__).parent))
     from fake_quanser import FakeRig, install, uninstall
 
-    from ballbeam.hardware.board import open_board
+    from ballbeam.hardware.backends import open_board
 
     rig = FakeRig()
     install(rig)
     try:
         with pytest.raises(LimitError, match="watchdog"):      # no watchdog on a real board: refused
-            Ticker(open_board("q4", spec), spec, DT, TickOptions(watchdog_timeout_s=0.0))
+            Ticker(open_board("q4", spec), spec, DT, LoopOptions(watchdog_timeout_s=0.0))
         assert "open" not in rig.names()
-        t = Ticker(open_board("q4", spec), spec, DT, TickOptions(hardware_clock=False, deadline_s=0.5, ramp_s=0.0))
+        t = Ticker(open_board("q4", spec, use_hardware_clock=False), spec, DT, LoopOptions(deadline_s=0.5, ramp_s=0.0))
         t.start()
         names = rig.names()
         assert names.index("watchdog_start") > names.index("set_encoder_counts")   # armed last
@@ -156,8 +157,8 @@ def test_q4_bring_up_watchdog_and_way_out_over_the_fake_driver(spec):
 
 def test_bad_options_are_one_line_errors():
     with pytest.raises(ValueError, match="deadline_s"):
-        TickOptions(deadline_s=0.0)
+        LoopOptions(deadline_s=0.0)
     with pytest.raises(ValueError, match="ramp_s"):
-        TickOptions(ramp_s=math.nan)
+        LoopOptions(ramp_s=math.nan)
     with pytest.raises(ValueError, match="encoder_sign"):
-        TickOptions(encoder_sign=2)
+        LoopOptions(encoder_sign=2)

@@ -93,7 +93,7 @@ def test_the_loop_advances_the_plant_outside_the_sample(spec, design_46):
     """Every advance of a loop run happens in its idle time (none inside a read, which the
     computation time covers); the stepped tick, which has no idle hook, advances at the read;
     and the plant's true trajectory is the same either way."""
-    from ballbeam.hardware.tick import Ticker, TickOptions
+    from ballbeam.hardware.tick import Ticker
 
     n = 300
     ref = np.full(n, 0.1)
@@ -104,7 +104,7 @@ def test_the_loop_advances_the_plant_outside_the_sample(spec, design_46):
     b = WhereAdvanced(spec, DT, plant="twin", seed=2, noise_samples=n, theta0_rad=0.03)
     ctrl = _ctrl(spec, design_46)
     ctrl.reset()
-    t = Ticker(b, spec, DT, TickOptions(realtime=False, ramp_s=0.0))
+    t = Ticker(b, spec, DT, LoopOptions(realtime=False, ramp_s=0.0))
     t.start()
     for k in range(n):
         smp = t.tick()

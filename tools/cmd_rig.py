@@ -28,6 +28,10 @@ def _add_board_args(p: argparse.ArgumentParser) -> None:
                    help="virtual board: the plant behind it (default the MuJoCo twin)")
     g.add_argument("--no-hardware-clock", action="store_true",
                    help="Quanser board: pace by the host's monotonic clock instead of the board's")
+    g.add_argument("--skip-sign-check", action="store_true",
+                   help="skip the sign check (a short, low open-loop pulse each way through the safety layer that "
+                        "confirms the encoder moves the way motor_friction.polarity says) before the run or after "
+                        "the readings (default: run it; a dry run never pulses)")
 
 
 def add_parser(sub, name: str) -> argparse.ArgumentParser:
@@ -88,10 +92,11 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
     add_spec_arg(r)
     r.set_defaults(_run=run)
 
-    c = rs.add_parser("check", help="open the board, read every channel, write 0 V, report",
+    c = rs.add_parser("check", help="open the board, read every channel, write 0 V, check the sign, report",
                       description="Open the board, read every input channel a number of times, write 0 V to the "
                                   "motor output and report what it sees (with the calibrated ball position and "
-                                  "beam angle of the rig's channels).")
+                                  "beam angle of the rig's channels); then the sign check (a short, low pulse each "
+                                  "way: with the amplifier switched off give --skip-sign-check).")
     _add_board_args(c)
     c.add_argument("--samples", type=int, default=100, help="readings to take, 1 to 100000 (default 100)")
     c.add_argument("--json", action="store_true", help="print the report as one JSON object")
@@ -111,14 +116,15 @@ def run(args) -> int:
 
 
 def _open(args, spec, dt, *, scenario=None, chain=None):
-    from ballbeam.hardware.board import BoardError, open_board
-    import ballbeam.twin.virtual  # noqa: F401  (registers the "virtual" board backend)
+    """The board of ``--board`` (not opened), with its backend's own options."""
+    from ballbeam.hardware.backends import open_board
+    from ballbeam.hardware.board import BoardError
 
     if args.board == "virtual":
-        kw = {}
+        kw = {"plant": args.plant}
         if scenario is not None:
-            kw = {"x0_m": scenario.x0_m, "push": scenario.push, "seed": getattr(args, "seed", 0), "chain": chain}
-        return open_board("virtual", spec, dt_s=dt, plant=args.plant, **kw)
+            kw.update(x0_m=scenario.x0_m, push=scenario.push, seed=getattr(args, "seed", 0), chain=chain)
+        return open_board("virtual", spec, dt_s=dt, **kw)
     if scenario is not None:
         if scenario.push is not None:
             raise BoardError("--push works on the virtual board only: push the real ball by hand")
@@ -128,8 +134,19 @@ def _open(args, spec, dt, *, scenario=None, chain=None):
                       use_hardware_clock=not args.no_hardware_clock)
 
 
-#: exit status of a run stopped by a signal: 128 + the signal's number, as a shell reports it
-_SIGNAL_EXIT = {"interrupted": 130, "hangup": 129, "quit": 131, "terminated": 143, "break": 149}
+def _supervisor():
+    """The one supervisor of a board's driver (hardware/stopping.py), with the loop's default grace and hang times."""
+    from ballbeam.hardware.loop import LoopOptions
+    from ballbeam.hardware.stopping import Supervisor
+    o = LoopOptions()
+    return Supervisor(grace_s=o.stop_grace_s, hang_s=o.hang_timeout_s)
+
+
+def _stopped_before(reason: str) -> int:
+    """A stop signal before the run took the board over: the board is closed at 0 V; 128 + its number."""
+    from ballbeam.hardware.stopping import signal_exit_status
+    print(f"ballbeam rig: {reason} before the run started; the board is closed at 0 V", file=sys.stderr)
+    return signal_exit_status(reason) or 1
 
 
 def default_log_name(folder=".") -> str:
@@ -210,59 +227,97 @@ def _run(args) -> int:
         except ValueError as exc:
             raise UserError(f"--cpu: {exc}") from None
     ctrl, desc = controller_from_args(args, spec, dt, vlim)
-    board = _open(args, spec, dt, scenario=sc, chain=chain)
-    board.open()      # here, so that a board that cannot be opened is one line before the limits line
+    streamer = _start_streamer(args, spec, dt, ctrl, rrd, others)   # before any board: no window with one open
     try:
-        return _run_open(args, spec, dt, sc, ctrl, desc, board, limits, log, rrd, others)
+        with _supervisor() as sup:
+            push = None if streamer is None else streamer.push
+            out = sup.call(lambda: _run_board(args, spec, dt, sc, chain, ctrl, desc, limits, log, sup.live, push))
+    finally:
+        if streamer is not None:
+            _close_streamer(args, streamer)
+    if isinstance(out, str):          # a stop signal before the loop took the board over
+        return _stopped_before(out)
+    return _report_run(args, out)
+
+
+def _start_streamer(args, spec, dt, ctrl, rrd, others):
+    if not args.rerun:
+        return None
+    import copy
+
+    from ballbeam.twin.rerun_live import LiveStreamer
+
+    from .cli import UserError
+    twins = {"shadow": ("shadow",), "closed-loop": ("closed-loop",), "both": ("shadow", "closed-loop"),
+             "none": ()}[args.rerun_twin]
+    try:
+        streamer = LiveStreamer(spec, dt, sink=args.rerun, save_path=rrd, twins=twins,
+                                controller=copy.deepcopy(ctrl), rate_Hz=args.rerun_rate,
+                                resync_s=args.rerun_resync, cpus=others).start()
+    except (RuntimeError, ValueError, OSError) as exc:
+        raise UserError(f"--rerun: {exc}") from None
+    if streamer.url:
+        print(f"live view at {streamer.url}", file=sys.stderr)
+    return streamer
+
+
+def _close_streamer(args, streamer) -> None:
+    if args.rerun == "serve":
+        import time
+        print("run over; the web viewer stays up until Ctrl-C", file=sys.stderr)
+        try:
+            while True:
+                time.sleep(1)
+        except KeyboardInterrupt:
+            pass
+    streamer.close()
+    for line in streamer.report():
+        print(line, file=sys.stderr)
+
+
+def _run_board(args, spec, dt, sc, chain, ctrl, desc, limits, log, live, on_sample):
+    """On the supervisor's board thread: open, the sign check, the run. A str: the stop reason of a
+    signal that came before the loop took the board over (the board then closed at 0 V)."""
+    import dataclasses
+
+    from ballbeam.hardware.loop import LoopOptions, run_scenario
+    from ballbeam.hardware.signcheck import SignCheckError, sign_check
+
+    board = _open(args, spec, dt, scenario=sc, chain=chain)
+    live.real_board = bool(getattr(board, "real_hardware", True))
+    meta = {"controller": desc, "controller_name": args.controller,
+            "scenario": {"duration_s": sc.duration_s, "reference_kind": args.reference_kind,
+                         "reference": args.reference, "x0_m": sc.x0_m,
+                         "excitation": sc.excitation_V is not None}}
+    opts = LoopOptions(dt_s=dt, log_path=log, overwrite_log=args.overwrite, meta=meta, dry_run=args.dry_run,
+                       ramp_s=args.ramp, deadline_s=args.deadline_ms / 1e3,
+                       watchdog_timeout_s=args.watchdog_ms / 1e3, accept_spec_limits=args.accept_spec_limits,
+                       priority=args.priority, encoder_sign=args.encoder_sign, cpu=args.cpu)
+    try:
+        board.open()      # here, so that a board that cannot be opened is one line before the limits line
+        if live.request:
+            board.safe_close()
+            return live.request["stop"]
+        print(f"{board.name}: {limits.describe()}", file=sys.stderr)
+        signed = not (args.skip_sign_check or args.dry_run)
+        if signed:
+            check = sign_check(board, spec, dt, opts, request=live.request, beat=live.beat)
+            if live.request:
+                board.safe_close()
+                return live.request["stop"]
+            if not check.ok:
+                board.safe_close()
+                raise SignCheckError(check.message(spec))
+            print(check.message(spec), file=sys.stderr)
+        opts = dataclasses.replace(opts, zero_encoder=not signed, on_sample=on_sample)
+        return run_scenario(board, ctrl, spec, sc, opts)
     except BaseException:
         board.safe_close()   # whatever ended us before the loop took the board over: 0 V, closed
         raise
 
 
-def _run_open(args, spec, dt, sc, ctrl, desc, board, limits, log, rrd, others) -> int:
-    from ballbeam.hardware.loop import LoopOptions, run_scenario
-
-    from .cli import UserError
-    meta = {"controller": desc, "controller_name": args.controller,
-            "scenario": {"duration_s": sc.duration_s, "reference_kind": args.reference_kind,
-                         "reference": args.reference, "x0_m": sc.x0_m,
-                         "excitation": sc.excitation_V is not None}}
-    streamer = None
-    if args.rerun:
-        import copy
-
-        from ballbeam.twin.rerun_live import LiveStreamer
-        twins = {"shadow": ("shadow",), "closed-loop": ("closed-loop",), "both": ("shadow", "closed-loop"),
-                 "none": ()}[args.rerun_twin]
-        try:
-            streamer = LiveStreamer(spec, dt, sink=args.rerun, save_path=rrd, twins=twins,
-                                    controller=copy.deepcopy(ctrl), rate_Hz=args.rerun_rate,
-                                    resync_s=args.rerun_resync, cpus=others).start()
-        except (RuntimeError, ValueError, OSError) as exc:
-            raise UserError(f"--rerun: {exc}") from None
-        if streamer.url:
-            print(f"live view at {streamer.url}", file=sys.stderr)
-    print(f"{board.name}: {limits.describe()}", file=sys.stderr)
-    opts = LoopOptions(dt_s=dt, log_path=log, overwrite_log=args.overwrite, meta=meta, dry_run=args.dry_run,
-                       ramp_s=args.ramp, deadline_s=args.deadline_ms / 1e3,
-                       watchdog_timeout_s=args.watchdog_ms / 1e3, accept_spec_limits=args.accept_spec_limits,
-                       priority=args.priority, encoder_sign=args.encoder_sign,
-                       on_sample=None if streamer is None else streamer.push, cpu=args.cpu)
-    try:
-        res = run_scenario(board, ctrl, spec, sc, opts)
-    finally:
-        if streamer is not None:
-            if args.rerun == "serve":
-                import time
-                print("run over; the web viewer stays up until Ctrl-C", file=sys.stderr)
-                try:
-                    while True:
-                        time.sleep(1)
-                except KeyboardInterrupt:
-                    pass
-            streamer.close()
-            for line in streamer.report():
-                print(line, file=sys.stderr)
+def _report_run(args, res) -> int:
+    from ballbeam.hardware.stopping import signal_exit_status
     summ = res.summary()
     if args.json:
         print(json.dumps({"controller": args.controller, **summ}, default=_jsonable))
@@ -283,7 +338,7 @@ def _run_open(args, spec, dt, sc, ctrl, desc, board, limits, log, rrd, others) -
         return 1
     if res.completed:
         return 0
-    return _SIGNAL_EXIT.get(res.stop_reason, 1)
+    return signal_exit_status(res.stop_reason) or 1
 
 
 def _jsonable(o):
@@ -302,8 +357,21 @@ def _check(args) -> int:
     V.integer("--samples", args.samples, lo=1, hi=100_000, why="readings kept in memory")
     spec = load_spec(args.spec)
     dt = 1.0 / spec.sampling.control_rate_Hz
-    board = _open(args, spec, dt)
-    report = check_board(board, spec, args.samples)
+
+    def job(live):
+        board = _open(args, spec, dt)
+        live.real_board = bool(getattr(board, "real_hardware", True))
+        return check_board(board, spec, args.samples, sign=not args.skip_sign_check, request=live.request,
+                           beat=live.beat)
+
+    with _supervisor() as sup:
+        report = sup.call(lambda: job(sup.live))
+    if "interrupted" in report:
+        return _stopped_before(report["interrupted"])
+    sc = report.get("sign_check")
+    if sc is not None and sc["result"] == "mismatch":
+        from ballbeam.hardware.signcheck import SignCheckError
+        raise SignCheckError(report["sign_check_message"])
     e = spec.electronics
     w = report["warnings"]
     info = report["board"]
@@ -320,6 +388,8 @@ def _check(args) -> int:
             print(f"  analog input {c}: {s['mean']:8.4f} V (std {s['std']:.4f}){mark}")
         if "theta_deg" in report:
             print(f"  beam angle {report['theta_deg']:+.3f} deg, ball at {report.get('x_m', float('nan')):+.4f} m")
+        if sc is not None and sc["result"] == "pass":
+            print(f"  {report['sign_check_message']}")
         for msg in w:
             print(f"  warning: {msg}", file=sys.stderr)
     return 1 if w else 0

@@ -28,16 +28,38 @@ The software side of the command path (limit and low-pass) is the safety layer's
 the board's. The plant behind the chain is :class:`~ballbeam.control.closed_loop.ChainedPlant`,
 the plant half of the closed-loop step that :func:`~ballbeam.twin.sim.simulate` takes.
 
-Importing this module registers the ``"virtual"`` backend of
-:func:`ballbeam.hardware.board.open_board` (hardware does not import twin).
+The board's own options are one frozen :class:`VirtualOptions` (what ``rig run --plant``,
+``--seed``, ``--x0`` and ``--push`` set); :func:`open_virtual_board` is the ``"virtual"``
+backend that :func:`ballbeam.hardware.backends.open_board` finds by name
+(:data:`~ballbeam.hardware.backends.BUILTIN_BACKENDS`), importing this module only then:
+hardware does not import twin.
 """
 
 from __future__ import annotations
 
-from ballbeam.control.closed_loop import ChainedPlant
-from ballbeam.hardware.board import Board, BoardError, register_backend
+import dataclasses
+import functools
+from dataclasses import dataclass
+from typing import Any
 
-__all__ = ["VirtualBoard"]
+from ballbeam.control.closed_loop import ChainedPlant
+from ballbeam.hardware.board import Board, BoardError
+
+__all__ = ["VirtualBoard", "VirtualOptions", "open_virtual_board"]
+
+
+@dataclass(frozen=True)
+class VirtualOptions:
+    """The virtual board's own options (see :class:`VirtualBoard`)."""
+
+    plant: Any = "twin"
+    chain: Any = None
+    seed: int = 0
+    x0_m: float = 0.0
+    theta0_rad: float = 0.0
+    push: Any = None
+    noise_samples: int = 1 << 16
+    wiring_polarity: int | None = None
 
 
 class VirtualBoard(Board):
@@ -60,6 +82,11 @@ class VirtualBoard(Board):
         A push on the ball along the beam at its time.
     noise_samples : int
         Noise is pre-drawn for this many samples and then repeats.
+    wiring_polarity : int, optional
+        How the virtual rig is wired: +1 when positive board volts raise theta. Default the
+        built-in spec's of the rig (``motor_friction.polarity`` of ``thesis`` or ``bb01``): the rig as
+        built, whatever an overlay claims, so that an overlay with the polarity the wrong way round
+        fails the sign check here as it would on the rig.
     """
 
     name = "virtual"
@@ -67,8 +94,11 @@ class VirtualBoard(Board):
     real_hardware = False   # simulated: missed deadlines are counted, not fatal (hardware/loop.py)
 
     def __init__(self, spec, dt_s: float, *, plant: str | object = "twin", chain=None, seed: int = 0,
-                 x0_m: float = 0.0, theta0_rad: float = 0.0, push=None, noise_samples: int = 1 << 16):
+                 x0_m: float = 0.0, theta0_rad: float = 0.0, push=None, noise_samples: int = 1 << 16,
+                 wiring_polarity: int | None = None):
         from ballbeam.twin.sim import Chain
+        if isinstance(plant, str) and plant not in ("twin", "nonlinear", "linear"):
+            raise BoardError(f"virtual board: plant {plant!r}: twin, nonlinear or linear (or a plant object)")
         self.spec = spec
         self.dt_s = float(dt_s)
         self.chain = chain if chain is not None else Chain()
@@ -81,7 +111,11 @@ class VirtualBoard(Board):
         self.encoder_channel = e.encoder_channel
         self.analog_input_channel = e.position_input_channel
         self.analog_output_channel = e.motor_output_channel
-        self.polarity = int(spec.motor_friction.polarity)
+        if wiring_polarity is None:
+            wiring_polarity = _built_polarity(spec.builtin_name)
+        if wiring_polarity not in (-1, 1):
+            raise BoardError(f"virtual board: wiring_polarity must be -1 or +1, got {wiring_polarity!r}")
+        self.polarity = int(wiring_polarity)
         self.plant = None
         self._open = False
 
@@ -156,10 +190,14 @@ class VirtualBoard(Board):
             self.board_V = 0.0
         self._open = False
 
-    def zero_encoder(self) -> None:
-        """The encoder reads zero at the beam's present angle (the rig's counter reset)."""
+    def zero_encoder(self, counts: int = 0) -> None:
+        """The encoder's count set: with 0, zero at the present angle (a beam levelled by hand, Sec. 6.1.2:
+        reading zero there even if it is not level). A nonzero count is a rig zeroed at rest to the count of
+        its rest angle (Quanser's ``THETA_OFF`` on the BB01, ``electronics.encoder_zero_angle_rad``): the
+        virtual rig's rest is at that count's angle exactly, so its encoder reads the twin's true angle
+        on the grid through 0, wherever the scenario has placed the twin since."""
         self._check_open()
-        self.sc.theta_start = self.plant.observe()[1]
+        self.sc.theta_start = self.plant.observe()[1] if int(counts) == 0 else 0.0
 
     def info(self) -> dict:
         return {"name": self.name, "hardware_clock": False, "plant": getattr(self, "plant_name", str(self.plant_kind)),
@@ -178,8 +216,18 @@ class VirtualBoard(Board):
         return bool(getattr(self.plant, "left_beam", False))
 
 
-def _open_virtual(spec, dt_s, **options) -> VirtualBoard:
-    return VirtualBoard(spec, dt_s, **options)
+@functools.lru_cache(maxsize=None)
+def _built_polarity(name: str) -> int:
+    from ballbeam.models.spec import load_spec
+    return int(load_spec(name).motor_friction.polarity)
 
 
-register_backend("virtual", _open_virtual)
+def open_virtual_board(spec, dt_s: float, options: VirtualOptions | None = None, **overrides) -> VirtualBoard:
+    """The ``"virtual"`` backend of :func:`~ballbeam.hardware.backends.open_board`: its options as a
+    :class:`VirtualOptions` and/or field overrides (an unknown one is a one-line BoardError)."""
+    o = options if options is not None else VirtualOptions()
+    try:
+        o = dataclasses.replace(o, **overrides)
+    except TypeError as exc:
+        raise BoardError(f"virtual board: {exc}") from None
+    return VirtualBoard(spec, dt_s, **{f.name: getattr(o, f.name) for f in dataclasses.fields(o)})
