@@ -110,7 +110,8 @@ class FakeRig:
     def card(cls, card_type: str, **kw) -> "FakeRig":
         """A rig of ``card_type``'s channels (:data:`CARDS`); ``open`` of another type finds no card."""
         rig = cls(card_type=card_type, **kw)
-        rig.analog_in = {c: 0.0 for c in range(rig.n_ai)}
+        if card_type != "q4":     # an SRV02 rig's sensor reads 0 V at mid-beam (the BB01's K_BS, config_bb.m)
+            rig.analog_in = {c: 0.0 for c in range(rig.n_ai)}
         return rig
 
     def __init__(self, *, card_type: str | None = None, pace: bool = False, watchdog_supported: bool = True,

@@ -176,6 +176,63 @@ def test_sigterm_ends_the_program_at_0_V_with_the_board_closed(tmp_path, when):
     assert writes[-1] == 0.0 and lines[-1] == "close"      # 0 V, then closed, on the way out
 
 
+HANG_CHILD = r"""
+import json, sys
+sys.path.insert(0, sys.argv[2])
+import numpy as np
+import fake_quanser as fq
+import gymnasium as gym
+import ballbeam.gym as bg
+
+rig = fq.FakeRig(pace=True)
+fq.install(rig)
+state = open(sys.argv[1], "w", buffering=1)
+def script(r, k):
+    if r.stall and k == min(r.stall) - 1:    # the last sample before the hang: what the card holds then
+        state.write(json.dumps({"watchdog": r.watchdog_running, "timeout": r.watchdog_timeout,
+                                "expiry": sorted(set(r.analog_expiry.values())), "n_expiry": len(r.analog_expiry),
+                                "threads": len(r.threads)}) + "\n")
+rig.script = script
+env = gym.make(bg.RIG_ENV_ID, board="q4", place_ball=lambda x: None, ramp_s=0.05, level_s=0.1,
+               settle_hold_s=0.05, deadline_s=0.5)
+env.reset(seed=0)
+rig.stall = {rig.samples + 25: 3600.0}          # a read inside the third step never returns
+for _ in range(10):
+    env.step(np.array([-2.0]))
+print("not reached")
+"""
+
+
+def test_a_read_that_hangs_inside_step_cannot_hold_sigterm(tmp_path):
+    """The env's board calls run on the supervisor's board thread: a task_read that never returns inside
+    step no longer holds SIGTERM (it did, with -2 V on and the card open). The process ends with 128 + 15
+    and one line; the card's watchdog, armed with 0 V expiry states on every output, zeroes the output."""
+    import json
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+    state = tmp_path / "card.json"
+    p = subprocess.Popen([sys.executable, "-c", HANG_CHILD, str(state), str(Path(__file__).parent)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(tmp_path))
+    t0 = time.monotonic()
+    while not state.exists() or not state.read_text().strip():     # the hang is about to begin
+        assert p.poll() is None and time.monotonic() - t0 < 120, p.communicate()[1][-2000:]
+        time.sleep(0.02)
+    time.sleep(0.2)
+    p.send_signal(signal.SIGTERM)
+    try:
+        out, err = p.communicate(timeout=30)     # a fail-safe: the hung process used to outlive any timeout
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 128 + 15 and "not reached" not in out, err[-2000:]
+    assert "watchdog" in err and "Traceback" not in err
+    card = json.loads(state.read_text().splitlines()[0])
+    assert card["watchdog"] and card["timeout"] == 0.1 and card["expiry"] == [0.0] and card["n_expiry"] == 4
+    assert card["threads"] == 1
+
+
 def test_randomisation_is_refused_rather_than_ignored():
     for board in ("virtual", "q4"):
         with pytest.raises(ValueError, match="randomisation"):

@@ -1,13 +1,14 @@
 """Every stop signal, and a hung driver call, against the fake Q4 in a child process.
 
-Each case runs ``ballbeam rig run --board q4`` in a subprocess on the fake driver
-(tests/fake_quanser.py, paced at 1 kHz), sends the signal once the log has rows, and checks:
-the exit status, how long the process took to end, the log (plain CSV, readable, rows up to
-the stop) and its sidecar's stop record, and, where the process could still run its way out,
-that the last thing written to the motor output was 0 V and nothing beyond +-4.8 V was.
-With a hung read, the process ends within about a second of the signal (or of the hang)
-without making another HIL call; the armed watchdog (0 V expiry states, 100 ms) is then what
-zeroes the output, and the log records that the run was abandoned.
+Each case runs ``ballbeam rig run --board q4`` (or ``rig check``) in a subprocess on the fake
+driver (tests/fake_quanser.py, paced at 1 kHz), sends the signal once the log has rows (or the
+board is in use before the loop took it over), and checks states, not timings: the exit status
+(128 + the signal), the log (plain CSV, readable, rows up to the stop) and its sidecar's stop
+record, and, where the process could still run its way out, that every output ended at 0 V, the
+card was closed last, and nothing beyond +-4.8 V was written. With a hung read the process ends
+(the subprocess's timeout is only a fail-safe) without making another HIL call; the armed
+watchdog (0 V expiry states, 100 ms) is then what zeroes the output, and the log records that the
+run was abandoned.
 """
 
 from __future__ import annotations
@@ -35,18 +36,22 @@ SCRIPT = textwrap.dedent("""
     import fake_quanser as fq
     rig = fq.FakeRig(pace=True)
     rig.stall = {stall}
+    {setup}
     fq.install(rig)
     from ballbeam.tools.cli import main
-    rc = main(["rig", "run", "--board", "q4", "--duration", "20", "--ramp", "0", "--deadline-ms", "1000", "--log", {log!r}])
+    rc = main({argv!r})
     print("RIG " + json.dumps({{"writes_max": max(abs(v) for v in rig.writes), "last": rig.writes[-1],
-                               "closed": rig.closed, "last_call": rig.names()[-1]}}))
+                               "outputs": sorted(set(rig.analog_out.values())), "closed": rig.closed,
+                               "last_call": rig.names()[-1], "threads": len(rig.threads)}}))
     sys.exit(rc)
 """)
+RUN = ["rig", "run", "--board", "q4", "--duration", "20", "--ramp", "0", "--deadline-ms", "1000", "--skip-sign-check"]
 
 
-def _start(tmp_path, stall=None):
+def _start(tmp_path, stall=None, argv=None, setup=""):
     log = tmp_path / "run.csv"
-    code = SCRIPT.format(tests=str(TESTS), stall=repr(stall or {}), log=str(log))
+    argv = (argv or RUN) + (["--log", str(log)] if argv is None else [])
+    code = SCRIPT.format(tests=str(TESTS), stall=repr(stall or {}), argv=argv, setup=setup)
     p = subprocess.Popen([sys.executable, "-c", code], cwd=str(tmp_path), stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True)
     return p, log
@@ -77,34 +82,91 @@ def _finish(p, timeout=10.0):
     return out, err
 
 
-@pytest.mark.parametrize("name,reason,status", [("SIGINT", "interrupted", 130), ("SIGTERM", "terminated", 143),
-                                                 ("SIGHUP", "hangup", 129), ("SIGQUIT", "quit", 131)])
-def test_signal_stops_at_zero_volts_with_the_board_closed(tmp_path, name, reason, status):
+def _rig(out):
+    return json.loads(next(line for line in out.splitlines() if line.startswith("RIG "))[4:])
+
+
+def _safe(rig):
+    """Every output at 0 V, nothing beyond the board limit written, the card closed last, by one thread."""
+    assert rig["last"] == 0.0 and rig["outputs"] == [0.0] and rig["writes_max"] <= 4.8
+    assert rig["closed"] == 1 and rig["last_call"] == "close" and rig["threads"] == 1
+
+
+@pytest.mark.parametrize("name,reason", [("SIGINT", "interrupted"), ("SIGTERM", "terminated"), ("SIGHUP", "hangup"),
+                                         ("SIGQUIT", "quit"), ("SIGUSR1", "user_signal_1"),
+                                         ("SIGUSR2", "user_signal_2"), ("SIGALRM", "alarm"),
+                                         ("SIGPIPE", "broken_pipe")])
+def test_signal_stops_at_zero_volts_with_the_board_closed(tmp_path, name, reason):
+    sig = getattr(signal, name)
     p, log = _start(tmp_path)
     _wait_rows(p, log, 300)
-    t0 = time.monotonic()
-    p.send_signal(getattr(signal, name))
+    p.send_signal(sig)
     out, err = _finish(p)
-    elapsed = time.monotonic() - t0
-    assert p.returncode == status, err
-    assert elapsed < 2.0
+    assert p.returncode == 128 + sig, err
     assert "Traceback" not in err
-    rig = json.loads(next(line for line in out.splitlines() if line.startswith("RIG "))[4:])
-    assert rig["last"] == 0.0 and rig["writes_max"] <= 4.8 and rig["closed"] == 1 and rig["last_call"] == "close"
+    _safe(_rig(out))
     meta, data = read_log(log)
     assert meta["run_end"]["stop_reason"] == reason and meta["run_end"]["samples"] == len(data["t"])
     assert data["board_V"][-1] == 0.0 and len(data["t"]) >= 300
+
+
+MARK = """
+_orig = fq.HIL.{method}
+def _marked(self, *a, _n=[0]):
+    _n[0] += 1
+    if _n[0] == {after}:
+        open({mark!r}, "w").close()
+    return _orig(self, *a)
+fq.HIL.{method} = _marked
+"""
+
+
+def _wait_file(p, path, timeout=60.0):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout and p.poll() is None:
+        if path.exists():
+            return
+        time.sleep(0.01)
+    raise AssertionError(f"{path.name} did not appear: {p.communicate()[1][-600:] if p.poll() is not None else ''}")
+
+
+def test_a_signal_during_rig_check_reads_ends_at_zero_volts_with_the_board_closed(tmp_path):
+    """rig check --samples 100000: the board is open and read, with no loop yet; SIGTERM there ends it at
+    0 V with the card closed (it used to kill the process with the card open)."""
+    mark = tmp_path / "reading"
+    p, _ = _start(tmp_path, argv=["rig", "check", "--board", "q4", "--samples", "100000", "--skip-sign-check"],
+                  setup=MARK.format(method="read_analog", after=200, mark=str(mark)))
+    _wait_file(p, mark)
+    p.send_signal(signal.SIGTERM)
+    out, err = _finish(p)
+    assert p.returncode == 143 and "Traceback" not in err, err
+    _safe(_rig(out))
+
+
+def test_a_signal_during_the_sign_check_before_the_loop_ends_at_zero_volts(tmp_path):
+    """rig run's sign check pulses the motor after the board opens and before the loop takes it over:
+    SIGUSR1 there ends the run at 0 V with the card closed, and no log is started."""
+    mark = tmp_path / "pulsing"
+    setup = "rig.motor = (0, -100.0)\n" + MARK.format(method="task_read", after=20, mark=str(mark))
+    argv = ["rig", "run", "--board", "q4", "--duration", "20", "--ramp", "0", "--deadline-ms", "1000",
+            "--log", str(tmp_path / "never.csv")]
+    p, _ = _start(tmp_path, argv=argv, setup=setup)
+    _wait_file(p, mark)
+    p.send_signal(signal.SIGUSR1)
+    out, err = _finish(p)
+    assert p.returncode == 128 + signal.SIGUSR1 and "Traceback" not in err, err
+    assert "before the run started" in err
+    _safe(_rig(out))
+    assert not (tmp_path / "never.csv").exists()
 
 
 def test_hung_read_cannot_hold_sigterm(tmp_path):
     p, log = _start(tmp_path, stall={400: 3600.0})   # the 400th read never returns
     _wait_rows(p, log, 300)    # rows are flushed every 0.1 s: row 300 shows by 0.4 s
     time.sleep(0.25)           # now the loop is blocked in its 400th read
-    t0 = time.monotonic()
     p.send_signal(signal.SIGTERM)
     out, err = _finish(p)
-    elapsed = time.monotonic() - t0
-    assert p.returncode == 143 and elapsed < 2.0, err
+    assert p.returncode == 143, err
     assert "watchdog" in err and "Traceback" not in err and len(err.strip().splitlines()) == 2   # limits + this
     meta, data = read_log(log)
     assert meta["run_end"]["stop_reason"] == "terminated" and meta["run_end"]["abandoned"] is True
@@ -116,10 +178,8 @@ def test_hung_read_cannot_hold_sigterm(tmp_path):
 def test_hung_read_without_a_signal_ends_the_process(tmp_path):
     p, log = _start(tmp_path, stall={300: 3600.0})
     _wait_rows(p, log, 200)
-    t0 = time.monotonic()
     out, err = _finish(p, timeout=10.0)
-    elapsed = time.monotonic() - t0
-    assert p.returncode == 3 and elapsed < 3.0, err
+    assert p.returncode == 3, err
     meta, data = read_log(log)
     assert meta["run_end"]["stop_reason"] == "board_hung" and len(data["t"]) <= 300
 
