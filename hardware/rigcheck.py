@@ -25,16 +25,17 @@ def channel_stats(v) -> dict:
     return {"mean": float(np.mean(v)), "std": float(np.std(v)), "min": float(np.min(v)), "max": float(np.max(v))}
 
 
-def check_board(board, spec, samples: int, *, sign: bool = True, options=None, request: dict | None = None,
-                beat: list | None = None) -> dict:
+def check_board(board, spec, samples: int, *, sign: bool = True, options=None, live=None) -> dict:
     """Open ``board``, write 0 V, read every channel ``samples`` times, the sign check (``sign``), close;
-    the report (``interrupted``: the stop reason of a signal that ended it early)."""
+    the report (``interrupted``: the stop reason of a signal that ended it early). ``live`` is the
+    supervisor's (:class:`~ballbeam.hardware.stopping.Live`: its stop request, beat and phase)."""
     from .board import BoardError
     from .shutdown import shutdown_board
+    from .stopping import Live
 
     reads: list[dict] = []
-    request = request if request is not None else {}
-    beat = beat if beat is not None else [0]
+    live = live if live is not None else Live()
+    request, beat = live.request, live.beat
     report_extra: dict = {}
     errors: list[str] = []
     written = 0.0
@@ -42,6 +43,7 @@ def check_board(board, spec, samples: int, *, sign: bool = True, options=None, r
     try:
         if not board.is_open:
             board.open()
+        live.set_phase("running")      # the supervisor's hang check covers the readings and the pulse
         written = board.write(0.0)
         for k in range(int(samples)):
             if request:
@@ -58,6 +60,7 @@ def check_board(board, spec, samples: int, *, sign: bool = True, options=None, r
             if request:
                 report_extra["interrupted"] = request.get("stop", "interrupted")
         info = board.info()
+        live.set_phase("stopping")
     except BaseException:
         if board.is_open:
             shutdown_board(board, None, None, [])   # the error in flight is the one to report

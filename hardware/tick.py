@@ -126,8 +126,7 @@ class Ticker:
         self.safety.stop(b)
         if zero_encoder:
             b.zero_encoder(calib.zero_counts(self.cal))
-        self.safety.reset()
-        self.request.clear()
+        self.safety.reset()       # a stop request is kept: a signal's asks for the end, not a restart
         if o.log_path is not None and self.writer is None:
             self._open_log()
         if o.watchdog_timeout_s > 0 and not self.watchdog:

@@ -31,10 +31,12 @@ def test_builtin_names_and_layout(bb01):
     assert math.degrees(bb01.lever_arm.servo_angle_limit_rad) == pytest.approx(56.0)
     for dotted in ("beam.length_m", "motor.resistance_ohm", "lever_arm.gearbox_efficiency", "ball.mass_kg"):
         assert bb01.sources[dotted]
-    # the servo's first-order constants from the electrics: Quanser's documented K ~ 1.53 rad/s/V, tau ~ 0.025 s
+    # the servo's first-order constants from the electrics (d_model_param.m with config_servo.m's numbers and
+    # no tachometer, TACH_OPTION = 'NO' in setup_simulink_experiment.m): K = 1.529 rad/s/V, tau = 21.1 ms
+    # (tests/test_hardware_bringup.py recomputes both from the files' constants)
     from ballbeam.models.build_lever import servo_constants
     sc = servo_constants(bb01)
-    assert sc["K"] == pytest.approx(1.53, abs=0.01) and sc["tau"] == pytest.approx(0.0248, abs=5e-4)
+    assert sc["K"] == pytest.approx(1.5286, abs=1e-4) and sc["tau"] == pytest.approx(0.02110, abs=1e-5)
 
 
 def test_bad_layout_is_one_line(tmp_path):
@@ -250,8 +252,9 @@ def test_every_bb01_number_names_its_source(bb01):
         for f in dataclasses.fields(getattr(bb01, s)):
             src = bb01.sources.get(f"{s}.{f.name}", "")
             assert src, f"{s}.{f.name} has no source"
-            # a number is either Quanser's / EE222's (file:line), derived, assumed or unused
-            assert any(k in src for k in (".m:", "derived", "assumed", "unused")), (s, f.name, src)
+            # a number is either Quanser's / EE222's (file:line, or QUARC-generated model code), derived, assumed
+            # or unused
+            assert any(k in src for k in (".m:", "QUARC-generated", "derived", "assumed", "unused")), (s, f.name, src)
 
 
 def test_analytic_model_is_mujocos_rigid_chain(bb01):

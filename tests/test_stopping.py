@@ -74,3 +74,107 @@ def test_a_signal_wakes_the_waiting_main_thread(wakes):
     assert wakes and wakes[0] is None       # it slept with no timeout until the signal woke it
     assert signal.getsignal(signal.SIGTERM) == before
     assert signal.set_wakeup_fd(fd_before) == fd_before    # the previous wake-up fd is back
+
+
+# --- one way to stop ------------------------------------------------------------------------------
+def test_one_restore_handlers_and_one_shutdown():
+    """restore_handlers and the 0 V-and-close sequence exist once (they were declared three times)."""
+    from ballbeam.hardware import shutdown
+    from ballbeam.hardware.tick import Ticker
+    assert shutdown.restore_handlers is stopping.restore_handlers
+    import inspect
+    src = inspect.getsource(Ticker)
+    assert "shutdown_board" in src and "watchdog_stop" not in src       # the ticker goes out by the one sequence
+
+
+def test_an_abandoned_run_records_its_end_in_the_sidecar_only(tmp_path):
+    """The main thread, giving up on a board thread stuck in a driver call, writes the stop record to
+    the sidecar and leaves the CSV, which the board thread owns, alone (it used to finish the writer)."""
+    from ballbeam.models.runlog import RunLogWriter, read_log
+    log = tmp_path / "a.csv"
+    w = RunLogWriter(log, ["t", "x", "theta", "u"], {"who": "test"}, flush_every_s=0.0)
+    w.open()
+    w.write_row([0.0, 0.1, 0.0, 1.0])
+    live = Live()
+    live.log_path = log
+    live.beat[0] = 1
+    before = log.read_bytes()
+    stopping._record_abandon(live, "terminated", "stuck")
+    assert log.read_bytes() == before and w._fh is not None and not w._fh.closed   # the CSV untouched
+    w.write_row([0.001, 0.1, 0.0, 1.0])                   # the owner may still write
+    meta, data = read_log(log)
+    assert meta["run_end"]["stop_reason"] == "terminated" and meta["run_end"]["abandoned"] is True
+    w.close()
+
+
+@pytest.mark.skipif(not hasattr(signal, "pthread_sigmask"), reason="POSIX signal masks")
+def test_the_supervisor_blocks_the_other_signals_while_it_runs():
+    """SIGTSTP, SIGVTALRM, ... (default: stop or end the process with the output on) are blocked on the
+    board thread and the main thread while a board is driven, and delivered after."""
+    def blocked():
+        return signal.pthread_sigmask(signal.SIG_BLOCK, [])
+    before = blocked()
+    seen = supervise(blocked, Live(), hang_s=None)
+    assert signal.SIGTSTP in seen and signal.SIGVTALRM in seen and signal.SIGTERM not in seen
+    assert blocked() == before
+
+
+def test_a_failed_cpu_pin_is_not_a_log_failure(monkeypatch, tmp_path):
+    """loop.py treated any OSError as the log's: a refused CPU pin was reported as 'cannot write the log'."""
+    import numpy as np
+
+    from ballbeam.hardware import loop
+    from ballbeam.hardware.loop import LoopOptions, run_loop
+    from ballbeam.models.spec import load_spec
+    from ballbeam.twin.virtual import VirtualBoard
+
+    def refuse(cpu):
+        raise PermissionError(1, "Operation not permitted")
+    monkeypatch.setattr(loop, "pin", refuse)
+    monkeypatch.setattr(loop, "check_cpu", lambda cpu: {0})
+    spec = load_spec()
+
+    class Zero:
+        dt_s, voltage_limit_V = 1e-3, 24.0
+
+        def reset(self):
+            pass
+
+        def step(self, *a):
+            return 0.0
+    with pytest.raises(PermissionError, match="not permitted") as ei:
+        run_loop(VirtualBoard(spec, 1e-3, plant="nonlinear"), Zero(), spec, np.zeros(5),
+                 options=LoopOptions(realtime=False, handle_signals=False, cpu=0, log_path=tmp_path / "p.csv"))
+    assert "log" not in str(ei.value)
+
+
+def test_a_log_write_that_fails_mid_run_is_a_log_error(monkeypatch, tmp_path):
+    import numpy as np
+
+    from ballbeam.hardware.loop import LoopOptions, run_loop
+    from ballbeam.models import runlog
+    from ballbeam.models.spec import load_spec
+    from ballbeam.twin.virtual import VirtualBoard
+
+    real = runlog.RunLogWriter.write_row
+
+    def full(self, row):
+        if self.rows >= 20:
+            raise OSError(28, "No space left on device")
+        real(self, row)
+    monkeypatch.setattr(runlog.RunLogWriter, "write_row", full)
+    spec = load_spec()
+
+    class Zero:
+        dt_s, voltage_limit_V = 1e-3, 24.0
+
+        def reset(self):
+            pass
+
+        def step(self, *a):
+            return 0.0
+    b = VirtualBoard(spec, 1e-3, plant="nonlinear")
+    r = run_loop(b, Zero(), spec, np.zeros(100),
+                 options=LoopOptions(realtime=False, handle_signals=False, log_path=tmp_path / "f.csv"))
+    assert r.stop_reason == "log_error" and "No space left" in r.stop_detail and r.samples == 21
+    assert not b.is_open and b.board_V == 0.0

@@ -301,7 +301,9 @@ def _run_board(args, spec, dt, sc, chain, ctrl, desc, limits, log, live, on_samp
         print(f"{board.name}: {limits.describe()}", file=sys.stderr)
         signed = not (args.skip_sign_check or args.dry_run)
         if signed:
+            live.set_phase("running")          # the supervisor's hang check covers the pulse's periods
             check = sign_check(board, spec, dt, opts, request=live.request, beat=live.beat)
+            live.set_phase("starting")
             if live.request:
                 board.safe_close()
                 return live.request["stop"]
@@ -361,8 +363,7 @@ def _check(args) -> int:
     def job(live):
         board = _open(args, spec, dt)
         live.real_board = bool(getattr(board, "real_hardware", True))
-        return check_board(board, spec, args.samples, sign=not args.skip_sign_check, request=live.request,
-                           beat=live.beat)
+        return check_board(board, spec, args.samples, sign=not args.skip_sign_check, live=live)
 
     with _supervisor() as sup:
         report = sup.call(lambda: job(sup.live))
