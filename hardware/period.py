@@ -35,6 +35,8 @@ from .safety import FLAG_OVERRUN
 
 __all__ = ["Period"]
 
+_to_x, _to_th, _to_board = calib.volts_to_x_m, calib.counts_to_theta_rad, calib.motor_to_board
+
 
 def _detail(exc: BaseException) -> str:
     return str(exc) if isinstance(exc, BoardError) else f"{type(exc).__name__}: {exc}"
@@ -65,6 +67,9 @@ class Period:
         self.board, self.pacer, self.safety, self.cal = board, pacer, safety, cal
         self.dt_s, self.deadline_s, self.real, self.watchdog = float(dt_s), float(deadline_s), bool(real), watchdog
         self.request, self.clock = request, clock
+        # bound once: the 1 kHz path looks nothing up by name
+        self._wait, self._read, self._reload = pacer.wait, pacer.read, board.watchdog_reload
+        self._trip, self._check, self._send = safety.trip, safety.check, safety.send
         self.deadline_misses = 0
         self.overruns = 0
         self.late_max_s = 0.0
@@ -78,16 +83,16 @@ class Period:
         """Wait for tick ``k``, read, reload the watchdog, check the deadline and a stop request, calibrate,
         check the readings; True when they passed and nothing has tripped."""
         sl, cal = self.safety, self.cal
-        trip = sl.trip
-        t_serv, late, missed = self.pacer.wait(k)
+        trip = self._trip
+        t_serv, late, missed = self._wait(k)
         try:
-            counts, ai = self.pacer.read()
+            counts, ai = self._read()
         except Exception as exc:  # noqa: BLE001 - any failure of the board stops the motor
             trip("board_error", _detail(exc))
             counts, ai = math.nan, math.nan
         if self.watchdog and sl.reason is None:
             try:
-                if not self.board.watchdog_reload():
+                if not self._reload():
                     trip("watchdog_expired", f"at sample {k}")
             except Exception as exc:  # noqa: BLE001
                 trip("board_error", f"watchdog reload: {_detail(exc)}")
@@ -102,9 +107,9 @@ class Period:
         req = self.request
         if req:
             trip(req["stop"], "signal received")
-        x = calib.volts_to_x_m(cal, ai)
-        th = calib.counts_to_theta_rad(cal, counts)
-        ok = sl.check(counts, ai, x, th) and sl.reason is None
+        x = _to_x(cal, ai)
+        th = _to_th(cal, counts)
+        ok = self._check(counts, ai, x, th) and sl.reason is None
         self.t_served, self.late_s, self.missed = t_serv, late, missed
         self.counts, self.ai_V, self.x_m, self.theta_rad, self.ok = counts, ai, x, th, ok
         return ok
@@ -113,7 +118,7 @@ class Period:
         """The command through the safety layer to the board; the board volts really written."""
         sl = self.safety
         try:
-            sent = sl.send(self.board, calib.motor_to_board(self.cal, motor_V))
+            sent = self._send(self.board, _to_board(self.cal, motor_V))
         except Exception as exc:  # noqa: BLE001 - a failed write stops the run (the way out writes 0 V again)
             sl.trip("board_error", _detail(exc))
             sent = 0.0
