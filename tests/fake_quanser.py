@@ -11,9 +11,11 @@ value), changed per sample by ``script(rig, sample_index)``; faults in ``fail`` 
 -> a set of call indices, counted per method from 0, or ``"always"``) raise ``HILError``;
 ``raise_on`` (method name -> (call index, exception)) raises any exception there (e.g.
 ``KeyboardInterrupt``); ``stall`` (sample index -> seconds) makes ``task_read`` block that
-long (3600: a read that never returns in a test's lifetime). ``motor`` (counts per volt per
-sample, signed: the rig's wiring) turns the motor output's volts into encoder motion at each
-clocked sample, for the sign check.
+long (3600: a read that never returns in a test's lifetime). ``motor`` (an output and counts per
+volt per sample, signed: the rig's wiring) turns that output's volts into encoder motion at each
+clocked sample, for the sign check; a Q4 rig has the thesis' by default (output 0, -100: positive
+board volts turn the beam the negative way, Table 6.2), the SRV02 cards none (a test gives one),
+and ``motor = None`` makes the encoder stand still whatever is written.
 
 It refuses what a card refuses (hil.py's documentation, and the cards' channel counts), so that
 the tests fail where the card would:
@@ -129,7 +131,8 @@ class FakeRig:
         self.digital_out: dict[int, int] = {}
         self.digital_outputs: set[int] = set()             # lines configured as outputs
         self.script = None
-        self.motor: tuple[int, float] | None = None        # (0-based output, counts per volt per sample)
+        # (0-based output, counts per volt per sample): the thesis' wiring on a Q4 rig, none on the others
+        self.motor: tuple[int, float] | None = (0, -100.0) if (card_type or "q4") == "q4" else None
         self.fail: dict[str, object] = {}
         self.raise_on: dict[str, tuple[int, BaseException]] = {}
         self.stall: dict[int, float] = {}

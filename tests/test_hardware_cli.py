@@ -91,7 +91,8 @@ def test_check_virtual(capsys):
 
 
 def test_dry_run_on_fake_q4(fake_quanser, tmp_path, capsys):
-    rc = main(["rig", "run", "--board", "q4", "--dry-run", "--duration", "0.1", "--json", "--log", str(tmp_path / "d.csv")])
+    rc = main(["rig", "run", "--board", "q4", "--dry-run", "--duration", "0.1", "--json", "--log", str(tmp_path / "d.csv"),
+               "--deadline-ms", "1000"])      # a loaded test machine can stall 20 ms
     out = json.loads(capsys.readouterr().out)
     assert rc == 0 and out["dry_run"] and out["samples"] == 100
     assert all(v == 0.0 for v in fake_quanser.writes)

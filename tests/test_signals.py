@@ -35,6 +35,7 @@ SCRIPT = textwrap.dedent("""
     sys.path.insert(0, {tests!r})
     import fake_quanser as fq
     rig = fq.FakeRig(pace=True)
+    rig.motor = None             # the encoder stands still: the run goes on until the signal
     rig.stall = {stall}
     {setup}
     fq.install(rig)
