@@ -38,7 +38,7 @@ class SpecError(ValueError):
 
 def _f(unit: str, check: str = "positive", *, lo: float | None = None, hi: float | None = None,
        why: str = "") -> Any:
-    """A spec field of a unit and a constraint (positive, nonnegative, sign, count, channel), and a
+    """A spec field of a unit and a constraint (positive, nonnegative, real, sign, count, channel, mask), and a
     range of its own (``lo``..``hi``, with the reason ``why``) where the general one
     (:data:`MAGNITUDE_RANGE`, :data:`COUNT_MAX`) is not enough."""
     return field(metadata={"unit": unit, "check": check, "lo": lo, "hi": hi, "why": why})
@@ -139,6 +139,13 @@ class Electronics:
     encoder_channel: int = _f("1", "channel")
     position_input_channel: int = _f("1", "channel")
     motor_output_channel: int = _f("1", "channel")
+    #: the measured angle at which the encoder is zeroed (rad): 0 where the beam is levelled by hand (the
+    #: thesis' rig), Quanser's ``THETA_OFF`` where the SRV02 is zeroed at rest (the BB01's, -56 deg)
+    encoder_zero_angle_rad: float = _f("rad", "real")
+    #: digital outputs that enable the amplifier, as a bit mask of terminal-board lines (bit k: output
+    #: k + 1; 0: none), and the level of each that enables it (bit k set: high)
+    amplifier_enable_lines: int = _f("1", "mask")
+    amplifier_enable_levels: int = _f("1", "mask")
 
 
 @dataclass(frozen=True)
@@ -366,7 +373,7 @@ def _check(where: str, dotted: str, v: Any, meta: Mapping[str, Any]) -> float | 
     if not math.isfinite(v):
         raise SpecError(f"{where}: field {dotted}: must be finite, got {v!r}")
     lo, hi, why = meta.get("lo"), meta.get("hi"), meta.get("why") or ""
-    if check in ("count", "channel", "sign"):
+    if check in ("count", "channel", "sign", "mask"):
         if float(v) != int(v):
             raise SpecError(f"{where}: field {dotted}: must be a whole number, got {v!r}")
         v = int(v)
@@ -374,10 +381,12 @@ def _check(where: str, dotted: str, v: Any, meta: Mapping[str, Any]) -> float | 
             raise SpecError(f"{where}: field {dotted}: must be -1 or +1, got {v}")
         if check in ("count", "channel") and v < 1:
             raise SpecError(f"{where}: field {dotted}: must be at least 1, got {v}")
-        if hi is None:
+        if check == "mask" and not 0 <= v < 1 << 32:
+            raise SpecError(f"{where}: field {dotted}: must be a bit mask from 0 to 2^32 - 1, got {v}")
+        if hi is None and check in ("count", "channel"):
             hi, why = ((256, "terminal boards have a few dozen channels at most") if check == "channel" else
                        (COUNT_MAX, "encoders have at most ~10^5 lines"))
-        if check != "sign" and v > hi:
+        if hi is not None and v > hi:
             raise SpecError(f"{where}: field {dotted}: must be at most {hi:g}, got {v} ({why})")
         return v
     v = float(v)
@@ -459,6 +468,10 @@ def _check_consistency(spec: RigSpec, where: str) -> None:
     if spec.counts_per_rev < 1:
         raise SpecError(f"{where}: field motor.gear_ratio: encoder lines x decoding x gear ratio must give at least "
                         f"one count a revolution, got {spec.counts_per_rev}")
+    e = spec.electronics
+    if e.amplifier_enable_levels & ~e.amplifier_enable_lines:
+        raise SpecError(f"{where}: field electronics.amplifier_enable_levels: sets a level for a line that is not "
+                        f"in electronics.amplifier_enable_lines")
     if spec.electronics.board_command_limit_V > spec.electronics.board_ao_range_V:
         raise SpecError(f"{where}: field electronics.board_command_limit_V: beyond the board's output range")
 
