@@ -120,11 +120,11 @@ class RunLogWriter:
     """
 
     def __init__(self, path: str | Path, columns: Sequence[str], meta: Mapping | None = None,
-                 flush_every_s: float = 0.1, *, overwrite: bool = False):
+                 flush_every_s: float = 0.1, *, overwrite: bool = False, required: Sequence[str] = REQUIRED):
         self.path = Path(path)
         self.meta_path = meta_path(self.path)
         self.columns = list(columns)
-        missing = [c for c in REQUIRED if c not in self.columns]
+        missing = [c for c in required if c not in self.columns]
         if missing:
             raise LogError(f"{self.path}: a run log needs the columns {', '.join(missing)}")
         self.meta = dict(meta or {})
@@ -231,14 +231,15 @@ def _json_default(o):
 
 
 def write_log(path: str | Path, data: Mapping[str, np.ndarray], meta: Mapping | None = None, *,
-              overwrite: bool = True) -> Path:
-    """Write a whole run (columns of equal length) as a run log (CSV + sidecar, ``run_end`` completed)."""
+              overwrite: bool = True, required: Sequence[str] = REQUIRED) -> Path:
+    """Write a whole run (columns of equal length) as a run log (CSV + sidecar, ``run_end`` completed).
+    ``required``: the columns it must have (an imported log may have no motor voltage: ``("t", "x")``)."""
     cols = list(data)
     n = {len(np.asarray(v)) for v in data.values()}
     if len(n) != 1:
         raise LogError(f"{path}: columns of unequal length")
     arrays = [np.asarray(data[c]) for c in cols]
-    with RunLogWriter(path, cols, meta, flush_every_s=math.inf, overwrite=overwrite) as w:
+    with RunLogWriter(path, cols, meta, flush_every_s=math.inf, overwrite=overwrite, required=required) as w:
         for i in range(n.pop()):
             w.write_row([a[i] for a in arrays])
     return Path(path)

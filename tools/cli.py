@@ -29,6 +29,7 @@ COMMANDS: dict[str, str] = {
     "motor-curve": "cmd_motor_curve",
     "render": "cmd_render",
     "identify": "cmd_identify",
+    "import-log": "cmd_import_log",
     "calibrate": "cmd_calibrate",
     "rig": "cmd_rig",
     "overlay": "cmd_overlay",

@@ -246,12 +246,16 @@ class _BlockProblem:
         d = tf.den_d
         forced = lf(tf.num_u, d, self.u) + lf(tf.num_o, d, self.y_other)
         basis = np.column_stack([lf([1.0], d, self._imp0), lf([1.0], d, self._imp1), lf(tf.num_1, d, self._ones)])
+        if not (np.all(np.isfinite(forced)) and np.all(np.isfinite(basis))) or np.abs(basis).max() > 1e150:
+            return np.full(len(self.y), np.nan)     # the block's free run diverges: no fit to report
         coef = _lsq_small(basis, self.y - forced)
         return forced + basis @ coef
 
 
 def _lsq_small(G: np.ndarray, r: np.ndarray) -> np.ndarray:
     """Least squares for a few columns, by column-scaled normal equations (fast, adequate)."""
+    if not (np.all(np.isfinite(G)) and np.all(np.isfinite(r))):
+        raise np.linalg.LinAlgError("least squares on non-finite values")
     sc = np.sqrt(np.einsum("ij,ij->j", G, G))
     sc[sc == 0] = 1.0
     Gs = G / sc

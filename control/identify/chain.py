@@ -49,16 +49,27 @@ class LoopChain:
                    voltage_limit_V=e.amplifier_max_V if on("amplifier_limit") else math.inf)
 
     @classmethod
-    def from_log(cls, spec, meta: Mapping[str, Any], mode: str = "auto") -> "LoopChain | None":
+    def from_log(cls, spec, meta: Mapping[str, Any], mode: str = "auto", *, log_name: str = "the log") -> "LoopChain | None":
         """The chain of a logged run: ``mode`` "none" (no chain), "spec" (the rig's, all on) or
         "auto": the log's ``meta["chain"]`` flags where it has them, the rig's for a run on the
-        rig, the virtual rig or the twin, else none."""
+        rig, the virtual rig or the twin, else none. A log whose metadata says no chain applies
+        (``chain_applies = false``: ``ballbeam import-log`` of another rig's log) has none, and
+        "spec" on it is refused (ValueError): this project's filters and calibrations were not
+        between that rig's plant and its log."""
+        from .data import IdentificationError
+        if mode not in ("auto", "spec", "none"):
+            raise ValueError(f"unknown chain mode {mode!r}: auto, spec or none")
+        foreign = meta.get("chain_applies") is False or meta.get("source") == "imported"
         if mode == "none":
+            return None
+        if foreign:
+            if mode == "spec":
+                raise IdentificationError(f"--chain spec: {log_name} is imported from another rig (its metadata says no "
+                                          f"chain of this project applies); its filters and calibrations are that "
+                                          f"rig's, not the spec's")
             return None
         if mode == "spec":
             return cls.from_spec(spec)
-        if mode != "auto":
-            raise ValueError(f"unknown chain mode {mode!r}: auto, spec or none")
         flags = meta.get("chain")
         if isinstance(flags, dict):
             return cls.from_spec(spec, flags)

@@ -10,7 +10,7 @@ from scipy import signal
 
 from .chain import LoopChain
 
-__all__ = ["STATES", "MIN_SAMPLES", "GREY_PARAMETERS", "SPEC_GREY_PARAMETERS", "IdentificationError", "IdData", "prepare_data", "fit_percent", "fit_ceiling_percent", "coherence"]
+__all__ = ["STATES", "MIN_SAMPLES", "GREY_PARAMETERS", "SPEC_GREY_PARAMETERS", "IdentificationError", "IdData", "prepare_data", "fit_percent", "fit_ceiling_percent", "coherence", "coherence_segment", "ball_direction", "MIN_AVERAGES"]
 
 
 STATES = ("x", "x_dot", "theta", "theta_dot")
@@ -146,18 +146,48 @@ def fit_ceiling_percent(y, noise_std: float) -> float:
     return float("nan") if sd == 0 else 100.0 * (1.0 - float(noise_std) / sd)
 
 
-def coherence(inp, out, dt_s: float, *, nperseg: int = 1024) -> tuple[np.ndarray, np.ndarray]:
+#: the fewest Welch averages a coherence estimate is given with: with one segment the coherence is 1 by
+#: construction, and its bias (about 1/averages for uncorrelated signals) is under 15 % from 8 on
+MIN_AVERAGES = 8
+#: the shortest segment (frequency bins) worth an estimate
+MIN_SEGMENT = 64
+
+
+def coherence_segment(n: int, nperseg: int = 1024, min_averages: int = MIN_AVERAGES) -> int | None:
+    """The Welch segment length for ``n`` samples: ``nperseg`` (mscohere's 1024), halved until the 75 %-overlap
+    averaging has at least ``min_averages`` segments; None when that would leave fewer than
+    :data:`MIN_SEGMENT` samples a segment (no estimate worth printing)."""
+    L = int(nperseg)
+    while L >= MIN_SEGMENT:
+        if n >= L and 1 + (n - L) // (L - (3 * L) // 4) >= min_averages:
+            return L
+        L //= 2
+    return None
+
+
+def coherence(inp, out, dt_s: float, *, nperseg: int = 1024, min_averages: int = MIN_AVERAGES):
     """Magnitude-squared coherence with mscohere's conventions.
 
-    Symmetric Hann window of ``nperseg`` (1024), 75 % overlap, no detrending (Sec. 5.2).
-
-    Returns
-    -------
-    f_Hz, Cxy : ndarray
+    Symmetric Hann window of ``nperseg`` (1024), 75 % overlap, no detrending (Sec. 5.2); the window is
+    shortened (halved) until Welch's averaging has at least ``min_averages`` segments
+    (:func:`coherence_segment`): with one segment the estimate is 1 at every frequency whatever the
+    signals. Returns ``(f_Hz, Cxy)``, or ``(None, None)`` for a run too short for any such estimate.
     """
     inp = np.asarray(inp, dtype=float)
     out = np.asarray(out, dtype=float)
-    nseg = min(nperseg, len(inp))
+    nseg = coherence_segment(len(inp), nperseg, min_averages)
+    if nseg is None:
+        return None, None
     win = signal.windows.hann(nseg, sym=True)
     return signal.coherence(inp, out, fs=1.0 / dt_s, window=win, nperseg=nseg,
                             noverlap=(3 * nseg) // 4, detrend=False)
+
+
+def ball_direction(data: "IdData", cutoff_Hz: float = 5.0) -> np.ndarray:
+    """sign(x') of the run: the ball rate by central differences through a zero-phase 2nd-order low-pass."""
+    dt = data.dt_s
+    v = np.gradient(np.asarray(data.x, float), dt)
+    if cutoff_Hz < 0.45 / dt:
+        b, a = signal.butter(2, cutoff_Hz, fs=1.0 / dt)
+        v = signal.filtfilt(b, a, v)
+    return np.sign(v)

@@ -13,7 +13,7 @@ from scipy import signal
 from .blocks import (_BlockProblem, _fit_block, _nominal_grey, _parse_entry, _physical_AB, _set_entries,
                      _spec_constants, grey_entries)
 from .chain import LoopChain
-from .data import GREY_PARAMETERS, IdData, IdentificationError, prepare_data
+from .data import GREY_PARAMETERS, IdData, IdentificationError, ball_direction as _ball_direction, fit_percent, prepare_data
 from .friction import BEAM_FRICTION_PARAMETERS, FRICTION_PARAMETERS, fit_beam_friction, nominal_friction
 from .result import IdentificationResult
 from .simulation import _fit
@@ -208,16 +208,6 @@ def _grey(data: IdData, spec, fixed: Mapping[str, float], noise, skip, friction:
 ROLLING_RESISTANCE = "rolling_resistance_coefficient"
 
 
-def _ball_direction(data: IdData, cutoff_Hz: float = 5.0) -> np.ndarray:
-    """sign(x') of the run: the ball rate by central differences through a zero-phase 2nd-order low-pass."""
-    dt = data.dt_s
-    v = np.gradient(np.asarray(data.x, float), dt)
-    if cutoff_Hz < 0.45 / dt:
-        b, a = signal.butter(2, cutoff_Hz, fs=1.0 / dt)
-        v = signal.filtfilt(b, a, v)
-    return np.sign(v)
-
-
 def _fit_rolling_resistance(data: IdData, spec, base, sg, beam_fixed, ball_fixed, noise, skip, start: float):
     """The rolling-resistance coefficient c_rr by the ball row's fit: ``rf x'' = g theta_e - c theta'' - c_rr g
     sign(x')`` (the twin's and the nonlinear plant's Coulomb law on the ball, ``sign(x')`` from the logged x),
@@ -405,7 +395,8 @@ def _require_lever_method(method: str, ball_model: str | None) -> None:
 def identify(t, u, x, theta, e=None, *, method: str = "grey", feedback=None, controller=None,
              reference=None, spec=None, fixed: Mapping[str, float] | None = None,
              noise: str = "auto", skip_s: float = 0.0, chain: LoopChain | None = None,
-             ball_model: str | None = None, friction: bool = False) -> IdentificationResult:
+             ball_model: str | None = None, friction: bool = False,
+             validate_fraction: float = 0.0) -> IdentificationResult:
     """Identify the plant from one run.
 
     Parameters
@@ -459,6 +450,15 @@ def identify(t, u, x, theta, e=None, *, method: str = "grey", feedback=None, con
         ``coulomb_negative_N_m``; for a run of a rig with its friction on (``u`` what the motor
         got, a dead-zone compensator's output included). The fit's closed-loop simulation then
         has the Coulomb friction too.
+    validate_fraction : float
+        0 (default): the model is fitted on the whole run and its fit is the simulation of the whole run.
+        ``f`` in (0, 0.9): the model is fitted on the first ``1 - f`` of the run and its fit is the simulation
+        of the held-out last ``f`` (a closed-loop simulation starts its controller afresh there).
+
+    Every result carries ``warnings`` (:mod:`~ballbeam.control.identify.checks`): a fit under 50 %, a
+    parameter outside its physical range, a parameter the run does not determine, a run sampled too slowly
+    for the model. A numerical failure inside a method (a singular or non-converging decomposition) is an
+    :class:`IdentificationError`, one line.
 
     Returns
     -------
@@ -483,40 +483,110 @@ def identify(t, u, x, theta, e=None, *, method: str = "grey", feedback=None, con
         raise IdentificationError(f"unknown ball model {ball_model!r}: use exact or linear")
     if noise not in ("auto", "armax", "oe"):
         raise IdentificationError(f"unknown noise model {noise!r}: use auto, armax or oe")
-    data = replace(prepare_data(t, u, x, theta, e, reference=reference), chain=chain)
+    data_all = replace(prepare_data(t, u, x, theta, e, reference=reference), chain=chain)
     if feedback is not None:
         K = np.asarray(feedback, dtype=float).ravel()
         if K.size != 4 or not np.all(np.isfinite(K)):
             raise IdentificationError(f"feedback needs 4 finite gains [x, x_dot, theta, theta_dot], got {feedback!r}")
-        if data.e is None:
+        if data_all.e is None:
             raise IdentificationError("feedback given but no excitation e: closed-loop identification needs e")
         feedback = K
-    skip = int(round(skip_s / data.dt_s))
-    if ball_model == "exact":
-        data = replace(data, theta_ball=_effective_angle(data, spec.environment.gravity_m_s2))
     if friction and method != "grey":
         raise IdentificationError(f"--friction fits the grey box's friction law; {method} has no friction model")
-    if method == "grey":
-        A, B, params, stderr, det = _grey(data, spec, fixed or {}, noise, skip, friction=friction)
-    elif method == "structured":
-        A, B, params, stderr, det = _structured(data, spec, noise, skip)
-    else:
-        A, B, params, stderr, det = _black(data, spec, noise, skip, feedback)
-    B = B.reshape(4, 1)
-    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
-        raise IdentificationError(f"{method}: the estimate is not finite; the run may not excite the plant")
-    fit, kind, _ = _fit(A, B, data, feedback, controller, grey=(params, spec) if friction else None)
-    if friction:
-        # the beam block alone, driven by the logged u and x: a free-run simulation of the stick-slip that
-        # does not pass through the loop (a closed loop with Coulomb friction and noise is too sensitive for
-        # a 20 s free run to follow one log: the twin itself fits its own log at 80-87 % with another noise seed)
-        from .data import fit_percent
-        from .friction import simulate_beam
-        det["beam_decoupled_fit_percent"] = fit_percent(data.theta, simulate_beam(params, spec, data.u, data.x,
-                                                                                   data.theta, data.dt_s))
+    f = float(validate_fraction)
+    if not 0.0 <= f < 0.9:
+        raise IdentificationError(f"validate_fraction must lie in [0, 0.9), got {validate_fraction!r}")
+    n_val = int(round(f * data_all.n))
+    data, val = _split(data_all, n_val, t, u, x, theta, e, reference, chain)
+    skip = int(round(skip_s / data.dt_s))
+    g = spec.environment.gravity_m_s2
+    if ball_model == "exact":
+        data = replace(data, theta_ball=_effective_angle(data, g))
+        val = replace(val, theta_ball=_effective_angle(val, g))
+    try:
+        with np.errstate(all="ignore"):
+            if method == "grey":
+                A, B, params, stderr, det = _grey(data, spec, fixed or {}, noise, skip, friction=friction)
+            elif method == "structured":
+                A, B, params, stderr, det = _structured(data, spec, noise, skip)
+            else:
+                A, B, params, stderr, det = _black(data, spec, noise, skip, feedback)
+            B = B.reshape(4, 1)
+            if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+                raise IdentificationError(f"{method}: the estimate is not finite; the run may not excite the plant")
+            fit, kind, _ = _fit(A, B, val, feedback, controller, grey=(params, spec) if friction else None)
+            if friction:
+                _friction_extras(det, A, B, val, feedback, controller, params, spec, chain)
+    except (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError) as exc:
+        raise IdentificationError(f"{method}: a numerical failure ({exc}); this log does not suit the {method} box "
+                                  f"(see the warnings of --method ball, or excite the plant more)") from None
+    except ValueError as exc:
+        if isinstance(exc, IdentificationError):
+            raise
+        raise IdentificationError(f"{method}: a numerical failure ({exc}); this log does not suit the {method} box") from None
+    if n_val:
+        kind += f" of the held-out last {100 * f:.0f} % ({val.n} samples)"
     C = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])
     det["poles"] = [[float(z.real), float(z.imag)] for z in np.linalg.eigvals(A)]
     if chain is not None:
         det["chain"] = chain.describe()
-    return IdentificationResult(method, A, B, C, np.zeros((2, 1)), params, stderr, fit, kind, data.dt_s,
-                                data.n, time.perf_counter() - t0, det)
+    det["identification_samples"] = data.n
+    res = IdentificationResult(method, A, B, C, np.zeros((2, 1)), params, stderr, fit, kind, data_all.dt_s,
+                               data_all.n, time.perf_counter() - t0, det)
+    res.warnings.extend(_warnings(res, spec, method, det, data_all))
+    return res
+
+
+def _split(data_all: IdData, n_val: int, t, u, x, theta, e, reference, chain):
+    """(identification part, validation part) of a run; both the whole run when nothing is held out."""
+    if not n_val:
+        return data_all, data_all
+    n = data_all.n
+    cut = n - n_val
+
+    def part(sl):
+        ee = None if e is None else np.asarray(e, float)[sl]
+        rr = None if reference is None else np.asarray(reference, float)[sl]
+        return replace(prepare_data(np.asarray(t, float)[sl], np.asarray(u, float)[sl], np.asarray(x, float)[sl],
+                                    np.asarray(theta, float)[sl], ee, reference=rr), chain=chain)
+    try:
+        return part(slice(0, cut)), part(slice(cut, n))
+    except IdentificationError as exc:
+        raise IdentificationError(f"holding out the last {n_val} of {n} samples: {exc}") from None
+
+
+def _friction_extras(det, A, B, val, feedback, controller, params, spec, chain) -> None:
+    """What the log allows beside the friction grey box's fit: the linear (A, B) model's fit by the same
+    simulation, and the fit a perfect model reaches through the position noise where the log's chain is known."""
+    from .data import fit_ceiling_percent
+    from .friction import simulate_beam
+    lin, lin_kind, _ = _fit(A, B, val, feedback, controller, grey=None)
+    det["fit_linear_percent"] = lin
+    det["fit_linear_kind"] = lin_kind
+    det["beam_decoupled_fit_percent"] = fit_percent(val.theta, simulate_beam(params, spec, val.u, val.x, val.theta,
+                                                                               val.dt_s))
+    if chain is not None:
+        sd = float(spec.noise.position_std_m)
+        a = chain.sensor_alpha(val.dt_s)
+        sd_eff = sd * math.sqrt((1 - a) / (1 + a)) if a else sd
+        det["fit_ceiling_percent"] = {"x": fit_ceiling_percent(val.x, sd_eff)}
+        det["fit_ceiling_note"] = (f"the fit of the true x through the spec's {1e3 * sd:g} mm position noise"
+                                   + (" after the sensor's low-pass" if a else "") + " (fit_ceiling_percent)")
+
+
+def _warnings(res: IdentificationResult, spec, method: str, det, data: IdData) -> list[str]:
+    from .checks import entry_warnings, fit_warnings, grey_warnings, log_warnings, REL_SE_WARN
+    out = fit_warnings(res.fit_percent, res.fit_kind)
+    direct = getattr(spec, "layout", "direct") == "direct"
+    if method == "grey":
+        out += grey_warnings(res.parameters, res.stderr, spec, det.get("free", ()))
+    elif direct:
+        out += entry_warnings(res.A, res.B, spec)
+    if method != "grey":
+        for k in ("A[1,2]", "A[3,3]", "B[3]"):
+            v, se = res.entry(k), res.stderr.get(k)
+            if se is not None and (not math.isfinite(se) or (v != 0 and se > REL_SE_WARN * abs(v))):
+                out.append(f"{method}: {k} = {v:.4g} +- {se:.2g} is not determined by this log (standard error over "
+                           f"{REL_SE_WARN:.0%} of it)")
+    out += log_warnings(data.dt_s, data.n, spec, method)
+    return out

@@ -8,7 +8,7 @@ from .blocks import _spec_constants
 from .data import IdentificationError
 from .result import IdentificationResult
 
-__all__ = ["overlay_values", "overlay_text"]
+__all__ = ["overlay_values", "overlay_text", "ball_overlay_text"]
 
 
 # --------------------------------------------------------------------------------------
@@ -92,3 +92,27 @@ def overlay_text(result: IdentificationResult, spec, *, log_name: str = "LOG", b
         note += (f"; coupling length c = {c:.5g} m" + (f" +- {se:.2g}" if se is not None else "")
                  + " identified but not written (no spec field)")
     return spec_to_toml(vals, base=base, note=note, sources={k: src for k in vals})
+
+
+def ball_overlay_text(rolling_factor: float, stderr: float, spec, *, log_name: str = "LOG", base: str = "default",
+                      prediction_fit_pct: float | None = None) -> str:
+    """A spec overlay of the rolling factor from ``identify --method ball``: the contact depth that gives it,
+    ``ball.contact_depth_m = Rb sqrt(0.4 / (rf - 1))`` (the spec's rolling factor ``1 + 0.4 (Rb / a1)^2`` solved
+    for the rolling radius a1), the ball's radius kept from ``spec``.
+
+    Raises
+    ------
+    IdentificationError
+        For a rolling factor of 1.4 or less (the contact would lie beyond the ball's radius).
+    """
+    from ballbeam.models.spec import spec_to_toml
+    rf = float(rolling_factor)
+    if not rf > 1.4:
+        raise IdentificationError(f"rolling factor {rf:.4g} <= 1.4 would put the rail contact beyond the ball radius; "
+                                  f"no contact depth gives it")
+    Rb = spec.ball.radius_m
+    src = f"identified from {log_name} by the ball row: rolling factor {rf:.5g} +- {stderr:.2g}"
+    note = src + (f", 10-step prediction fit {prediction_fit_pct:.1f} % on the held-out part"
+                  if prediction_fit_pct is not None and math.isfinite(prediction_fit_pct) else "")
+    return spec_to_toml({"ball.contact_depth_m": Rb * math.sqrt(0.4 / (rf - 1.0))}, base=base, note=note,
+                        sources={"ball.contact_depth_m": src})

@@ -41,6 +41,8 @@ class IdentificationResult:
     elapsed_s : float
     details : dict
         Method-specific extras (subspace estimate, disturbance models, iterations...).
+    warnings : list of str
+        Why the result should not be trusted, one sentence each (:mod:`~.checks`); empty when none applies.
     """
 
     method: str
@@ -56,6 +58,7 @@ class IdentificationResult:
     n_samples: int
     elapsed_s: float = 0.0
     details: dict[str, Any] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
 
     def entry(self, name: str) -> float:
         """A matrix entry by name, e.g. ``"A[3,0]"`` or ``"B[3]"``."""
@@ -82,5 +85,6 @@ class IdentificationResult:
             "A": self.A, "B": self.B, "C": self.C, "D": self.D,
             "parameters": self.parameters, "stderr": self.stderr, "fit_percent": self.fit_percent,
             "fit_kind": self.fit_kind, "dt_s": self.dt_s, "n_samples": self.n_samples,
-            "elapsed_s": self.elapsed_s, "details": self.details,
+            "rate_Hz": 1.0 / self.dt_s if self.dt_s else None, "duration_s": self.n_samples * self.dt_s,
+            "elapsed_s": self.elapsed_s, "details": self.details, "warnings": list(self.warnings),
         })

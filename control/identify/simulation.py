@@ -55,7 +55,7 @@ def _dsim(Ad: np.ndarray, Bd: np.ndarray, Cd: np.ndarray, w: np.ndarray) -> tupl
     return y, free
 
 
-def simulate_closed_loop(A, B, feedback, e, dt_s: float, *, reference=None, y_measured=None):
+def simulate_closed_loop(A, B, feedback, e, dt_s: float, *, reference=None, y_measured=None, return_x0: bool = False):
     """Simulate ``x' = A x + B u``, ``u = -K (x - [r,0,0,0]) + e`` (zero-order hold on u).
 
     With ``y_measured`` ((N, 2) of x, theta) the initial state is fitted to it by least
@@ -67,6 +67,8 @@ def simulate_closed_loop(A, B, feedback, e, dt_s: float, *, reference=None, y_me
         Simulated x (m) and theta (rad).
     u : (N,) ndarray
         The plant input of the simulation (V).
+    x0 : (4,) ndarray
+        With ``return_x0``: the initial state (fitted or zero).
     """
     A = np.asarray(A, dtype=float)
     B = np.asarray(B, dtype=float).reshape(4, 1)
@@ -87,7 +89,29 @@ def simulate_closed_loop(A, B, feedback, e, dt_s: float, *, reference=None, y_me
         x0, *_ = np.linalg.lstsq(G * sc[:, None], r * sc, rcond=None)
     states = ys + np.einsum("koj,j->ko", free, x0)
     u = w - states @ K.ravel()
+    if return_x0:
+        return states[:, [0, 2]], u, x0
     return states[:, [0, 2]], u
+
+
+def simulate_grey_state_feedback(parameters, spec, feedback, e, dt_s: float, *, reference=None, x0=None) -> np.ndarray:
+    """The grey box with its friction (:class:`~.plant.GreyPlant`) under state feedback on its own state,
+    ``u = -K (s - [r, 0, 0, 0]) + e`` held over each sample (the loop of :func:`simulate_closed_loop`, the
+    thesis' Simulink loop). Returns (x, theta) per sample; NaN from a sample where the plant has left."""
+    K = [float(v) for v in np.ravel(feedback)]
+    N = len(e)
+    el = np.asarray(e, dtype=float).tolist()
+    r = (np.zeros(N) if reference is None else np.asarray(reference, dtype=float)).tolist()
+    plant = GreyPlant(parameters, spec, dt_s, x0)
+    out = np.full((N, 2), math.nan)
+    k0, k1, k2, k3 = K
+    for k in range(N):
+        x, xd, th, w = plant.x, plant.xd, plant.beam[0], plant.beam[1]
+        if abs(x) > 1e3 or abs(th) > 1e3 or not (math.isfinite(x) and math.isfinite(th)):
+            break
+        out[k, 0], out[k, 1] = x, th
+        plant.step(el[k] - (k0 * (x - r[k]) + k1 * xd + k2 * th + k3 * w))
+    return out
 
 
 class _ZohPlant:
@@ -181,18 +205,48 @@ def validate(A, B, t, u, x, theta, e=None, *, feedback=None, controller=None, re
     return _fit(np.asarray(A, float), np.asarray(B, float).reshape(4, 1), data, feedback, controller, grey=grey)
 
 
+def _grey_decoupled(A, B, data: IdData, grey) -> np.ndarray:
+    """The decoupled simulation of the grey box with its friction: the beam block's free run with the Coulomb
+    law from the logged u and x (:func:`~.friction.simulate_beam`), the ball block from the logged angle with
+    the rolling resistance on its input as it was fitted (``theta_e - c_rr sign(x')``)."""
+    from .friction import simulate_beam
+    params, spec = grey
+    out = _decoupled_sim(A, B.ravel(), _with_rolling_resistance(data, params))
+    out[:, 1] = simulate_beam(params, spec, data.u, data.x, data.theta, data.dt_s)
+    return out
+
+
+def _with_rolling_resistance(data: IdData, params) -> IdData:
+    from .data import ball_direction
+    crr = float(params.get("rolling_resistance_coefficient", 0.0) or 0.0)
+    if crr == 0.0:
+        return data
+    base = data.theta if data.theta_ball is None else data.theta_ball
+    return replace(data, theta_ball=base - crr * ball_direction(data))
+
+
 def _fit(A, B, data: IdData, feedback, controller, grey=None):
+    """The fit (%) of a plant on a run, by the simulation the run allows; with ``grey`` = (parameters, spec) of
+    ``identify --friction`` every branch simulates that grey box as fitted, friction included."""
     ym = np.column_stack([data.x, data.theta])
+    friction = grey is not None
     if feedback is not None and data.e is not None:
-        yhat, _ = simulate_closed_loop(A, B, feedback, data.e, data.dt_s, reference=data.reference, y_measured=ym)
+        yhat, _, x0 = simulate_closed_loop(A, B, feedback, data.e, data.dt_s, reference=data.reference, y_measured=ym,
+                                          return_x0=True)
         kind = "closed-loop simulation"
+        if friction:
+            yhat = simulate_grey_state_feedback(grey[0], grey[1], feedback, data.e, data.dt_s,
+                                                reference=data.reference, x0=x0)
+            kind += " of the grey box with friction"
     elif controller is not None and data.e is not None:
         yhat = _simulate_with_controller(A, B, controller, data.e, data.dt_s, data.reference,
                                          x0=[data.x[0], 0.0, data.theta[0], 0.0], chain=data.chain, grey=grey)
         kind = "closed-loop simulation with the controller" + (" and the signal chain" if data.chain else "")
+        if friction:
+            kind += " (grey box with friction)"
     else:
-        yhat = _decoupled_sim(A, B.ravel(), data)
-        kind = "decoupled simulation"
+        yhat = _grey_decoupled(A, B, data, grey) if friction else _decoupled_sim(A, B.ravel(), data)
+        kind = "decoupled simulation" + (" of the grey box with friction" if friction else "")
     if not np.all(np.isfinite(yhat)):
         return {"x": float("nan"), "theta": float("nan")}, kind, yhat
     fit = {"x": fit_percent(data.x, yhat[:, 0]), "theta": fit_percent(data.theta, yhat[:, 1])}
