@@ -1,6 +1,6 @@
 """Another lab's log as a ballbeam run log: reading, column mapping, unit scaling, resampling.
 
-A foreign log is a text table: comma, semicolon, tab or whitespace separated, with a header
+A foreign log is a text table: comma, semicolon or whitespace (spaces, tabs) separated, with a header
 row of column names or none (then the columns are ``col0``, ``col1``, ...), and any number of
 comment lines starting with ``#`` (before or after the header; they are kept in the metadata).
 :func:`import_log` maps its columns onto the run-log fields (:data:`FIELDS`), scales them to SI
@@ -146,8 +146,8 @@ def _is_number(s: str) -> bool:
 
 
 def _splitter(line: str):
-    """The delimiter of a data line: comma, semicolon, tab, else whitespace (None)."""
-    for d in (",", ";", "\t"):
+    """The delimiter of a data line: comma, semicolon, else whitespace (None: spaces and tabs alike)."""
+    for d in (",", ";"):
         if d in line:
             return d
     return None
@@ -170,7 +170,7 @@ def read_table(path: str | Path) -> tuple[list[str], np.ndarray, list[str], dict
     comments : list of str
         The ``#`` lines, without the ``#``.
     info : dict
-        ``delimiter`` ("," ";" "tab" "whitespace"), ``header`` (bool), ``rows``, ``first_data_line``.
+        ``delimiter`` ("," ";" "whitespace"), ``header`` (bool), ``rows``, ``first_data_line``.
 
     Raises
     ------
@@ -227,7 +227,7 @@ def read_table(path: str | Path) -> tuple[list[str], np.ndarray, list[str], dict
     if not rows:
         raise ForeignLogError(f"{p}: no data rows")
     has_header = not all(n == f"col{i}" for i, n in enumerate(names))
-    dname = {",": ",", ";": ";", "\t": "tab", None: "whitespace"}[delim]
+    dname = {",": ",", ";": ";", None: "whitespace"}[delim]
     return names, np.array(rows, dtype=float), comments, {"delimiter": dname, "header": has_header,
                                                            "rows": len(rows), "first_data_line": first_data}
 
@@ -385,17 +385,29 @@ def _import_run_log(src: Path, out: Path, options: ImportOptions, plain: bool, o
     meta, data = read_log(src, require=("t", "x"))
     t = np.asarray(data["t"], float)
     if plain:
+        # the CSV byte for byte, the sidecar as it was with an ``imported`` record: the same log under another name
+        import json
+
+        from .runlog import atomic_write_text, meta_path
         d = np.diff(t)
         rec = {"file": str(src.resolve()), "bytes": src.stat().st_size, "sha256": _sha256(src),
-               "identical_copy": True, "note": "a ballbeam run log, copied as it is (columns and metadata)"}
-        new_meta = {k: v for k, v in meta.items() if k not in ("format", "csv", "columns", "run_end")}
+               "identical_copy": True, "note": "a ballbeam run log, copied as it is (its CSV and its metadata)"}
+        side = read_meta(src)
+        new_meta = dict(side if side is not None else meta)
         new_meta["imported"] = rec
-        run_end = meta.get("run_end")
-        write_log(out, data, new_meta, overwrite=overwrite, required=("t", "x"))
-        if run_end is not None:
-            _restore_run_end(out, run_end)
+        if side is not None:
+            new_meta["csv"] = out.name
+        body = src.read_bytes()
+        out.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            with open(out, "wb" if overwrite else "xb") as fh:
+                fh.write(body)
+        except FileExistsError:
+            raise ForeignLogError(f"{out}: exists; give another --out or --overwrite to replace it") from None
+        if side is not None:
+            atomic_write_text(meta_path(out), json.dumps(new_meta, sort_keys=True, indent=1) + "\n")
         step = float(np.median(d)) if len(d) else 0.0
-        return ImportResult(out, read_meta(out) or new_meta, len(t), step, float(t[-1] - t[0]) if len(t) else 0.0,
+        return ImportResult(out, new_meta, len(t), step, float(t[-1] - t[0]) if len(t) else 0.0,
                             float(d.max()) if len(d) else 0.0, False, identical_copy=True)
     # a transformed copy: the same path as a foreign table (the original metadata kept alongside)
     names = list(data)
@@ -422,14 +434,3 @@ def _import_run_log(src: Path, out: Path, options: ImportOptions, plain: bool, o
                                      "record no longer describes these samples"}}
     write_log(out, {"t": grid, **{f: cols[f] for f in order}}, new_meta, overwrite=overwrite, required=("t", "x"))
     return ImportResult(out, new_meta, len(grid), step, float(grid[-1]), gap, resample)
-
-
-def _restore_run_end(out: Path, run_end) -> None:
-    """Put the source's ``run_end`` record back into the copy's sidecar (write_log records its own)."""
-    import json
-
-    from .runlog import atomic_write_text, meta_path
-    mp = meta_path(out)
-    doc = json.loads(mp.read_text(encoding="utf-8"))
-    doc["run_end"] = run_end
-    atomic_write_text(mp, json.dumps(doc, sort_keys=True, indent=1) + "\n")

@@ -11,7 +11,7 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
     fields = "; ".join(f"{k}: {v}" for k, v in FIELD_MEANING.items())
     p = sub.add_parser(
         name, help="import a foreign log (CSV or whitespace text) as a run log for identify",
-        description="Read another rig's log (comma, semicolon, tab or whitespace separated; a header row or none; "
+        description="Read another rig's log (comma, semicolon or whitespace separated; a header row or none; "
                     "'#' comment lines anywhere), map its columns onto the run-log fields, scale them to SI, put the "
                     "samples on a uniform time grid and write DIR/run.csv and DIR/run.meta.json. The metadata says "
                     "source = imported, the original file, the mapping and the log's input (beam_angle, theta or u), "

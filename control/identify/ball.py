@@ -13,7 +13,7 @@ sagging beam, a centring spring; fitted only where the data need it, see :func:`
 The ball's double integrator is unstable, so a free simulation over a closed-loop log diverges from
 any error in the start or the parameters. The criterion here is the prediction error of the model's
 steady-state Kalman predictor (innovations form): the state ``[x, x']`` is predicted one sample
-ahead from the measured ``alpha`` (first-order hold: the angle is smooth) and corrected by the
+ahead from the measured ``alpha`` (a first-order hold of its samples, :class:`_Input`) and corrected by the
 measured ``x`` with the gain of the Riccati equation for white acceleration noise of intensity
 ``q`` and white position noise of variance ``r``; ``log(q/r)`` is estimated with the physical
 parameters (Ljung's innovations-form PEM; a predictor of an unstable plant is stable). The initial
@@ -87,10 +87,30 @@ class BallResult:
 # --------------------------------------------------------------------------------------------
 # the model: discretisation, predictor, innovations
 # --------------------------------------------------------------------------------------------
+#: Gauss-Legendre nodes and weights on [0, 1] for the hold integrals of :func:`_discrete`
+_GL_NODES, _GL_WEIGHTS = (lambda n, w: (0.5 * (n + 1.0), 0.5 * w))(*np.polynomial.legendre.leggauss(12))
+
+
 def _discrete(k: float, c: float, p: float, dt: float):
     """Exact discretisation of ``[x, v]' = [[0, 1], [-p, -c]] [x, v] + [0, k] u`` with ``u`` linear between
     samples (first-order hold): ``s+ = Ad s + G0 u_k + G1 u_k+1``; and the discrete process-noise
-    covariance of unit white acceleration noise (Van Loan's exponential)."""
+    covariance of unit white acceleration noise. Without a position term (``p = 0``) ``e^{A s} = [[1, (1 -
+    e^{-c s})/c], [0, e^{-c s}]]`` and the hold integrals are 12-point Gauss-Legendre quadratures of smooth
+    exponentials (exact to rounding for ``|c| dt`` up to ~10); with one, Van Loan's matrix exponentials."""
+    if p == 0.0:
+        s = _GL_NODES * dt
+        w = _GL_WEIGHTS * dt
+        x = c * s
+        e = np.exp(-x)
+        phi1 = np.where(np.abs(x) > 1e-8, -np.expm1(-x) / np.where(x == 0, 1.0, c), s)   # (1 - e^{-cs})/c
+        ex = math.exp(-c * dt)
+        Ad = np.array([[1.0, (-math.expm1(-c * dt) / c) if abs(c * dt) > 1e-8 else dt], [0.0, ex]])
+        # u(tau) over the sample, tau = dt - s: G0 weighs u_k by s/dt, G1 weighs u_k+1 by 1 - s/dt
+        r = s / dt
+        G0 = k * np.array([w @ (phi1 * r), w @ (e * r)])
+        G1 = k * np.array([w @ (phi1 * (1.0 - r)), w @ (e * (1.0 - r))])
+        Q = np.array([[w @ (phi1 * phi1), w @ (phi1 * e)], [w @ (phi1 * e), w @ (e * e)]])
+        return Ad, G0, G1, Q
     A = np.array([[0.0, 1.0], [-p, -c]])
     M = np.zeros((4, 4))
     M[:2, :2] = A * dt
@@ -154,13 +174,50 @@ def _gain(Ad, Q, ratio: float):
     return K, S
 
 
-def _inputs(t, alpha, a0: float, tau: float) -> np.ndarray:
-    """``sin(alpha(t - tau) - alpha0)`` at the samples (the angle linearly interpolated, held before the start)."""
-    if tau == 0.0:
-        a = alpha
-    else:
-        a = np.interp(t - tau, t, alpha)
-    return np.sin(a - a0)
+#: sub-steps per sample of the angle's spline (the input term's quadrature); 1: a first-order hold of the
+#: samples. A spline with 8 sub-steps takes 5x as long and moved the gain's bias on a 10 Hz log of a beam with
+#: a 50 ms servo lag (tests/_idsim.simulate_ball) from +2.7 % to +2.0 %: what the beam does between the samples
+#: is not in the log either way (the remaining bias is that aliasing), so the default is the hold
+SUBSTEPS = 1
+
+
+class _Input:
+    """The angle's contribution to the state over each sample interval, ``W[i] = int e^{A(t_i+1 - s)} b u(s) ds``
+    with ``u(s) = sin(alpha(s - tau) - alpha0)``, exact for ``u`` linear between :data:`SUBSTEPS` points a
+    sample: with one, the first-order hold of the samples (the delay by linear interpolation); with more, the
+    angle through a cubic spline of its samples."""
+
+    def __init__(self, t, alpha, substeps: int = SUBSTEPS):
+        from scipy.interpolate import CubicSpline
+        self.t = np.asarray(t, float)
+        self.m = int(substeps)
+        self.spline = CubicSpline(self.t, np.asarray(alpha, float), bc_type="not-a-knot") if self.m > 1 else None
+        frac = np.arange(self.m + 1) / self.m
+        dt = np.diff(self.t)
+        self.tf = self.t[:-1, None] + dt[:, None] * frac[None, :]          # (N-1, m+1)
+        self.t0, self.t1 = float(self.t[0]), float(self.t[-1])
+        self.alpha = np.asarray(alpha, float)
+
+    def terms(self, k, c, p, a0, tau, dt, hold=None):
+        Ad_s, G0_s, G1_s = hold if (hold is not None and self.m == 1) else _discrete(k, c, p, dt / self.m)[:3]
+        m = self.m
+        Cf = np.zeros((m + 1, 2))
+        P = np.eye(2)
+        pw = [P]
+        for _ in range(m):
+            P = Ad_s @ P
+            pw.append(P)
+        for jj in range(m):
+            Cf[jj] += pw[m - 1 - jj] @ G0_s
+            Cf[jj + 1] += pw[m - 1 - jj] @ G1_s
+        ts = np.clip(self.tf - tau, self.t0, self.t1)
+        a = self.spline(ts) if self.spline is not None else (self.alpha[:, None] if tau == 0.0 else None)
+        if a is None:
+            a = np.interp(ts.ravel(), self.t, self.alpha).reshape(ts.shape)
+        elif self.spline is None:
+            a = np.column_stack([self.alpha[:-1], self.alpha[1:]])
+        u = np.sin(a - a0)
+        return u @ Cf, np.r_[u[:, 0], u[-1, -1]]
 
 
 def _powers_seq(F, v0, N) -> np.ndarray:
@@ -175,16 +232,16 @@ def _powers_seq(F, v0, N) -> np.ndarray:
     return np.column_stack([lfilter([v0[j], v1[j] - tr * v0[j]], den, imp) for j in range(2)])
 
 
-def _run(Ad, G0, G1, K, u, y):
+def _run(Ad, W, K, y):
     """The predictor over the samples from a zero start: the one-step predicted states ``s(i|i-1)`` (N, 2), the
     basis ``H`` (N, 2) of the innovations' dependence on the initial state (``e = E - H s0``), and the
-    innovations ``E``. ``s(i+1) = F s(i) + G0 u(i) + G1 u(i+1) + K y(i)`` with ``F = Ad - K C`` is a linear
-    filter of its input, so it runs as two ``lfilter`` calls."""
+    innovations ``E``. ``s(i+1) = F s(i) + W(i) + K y(i)`` with ``F = Ad - K C`` (``W`` the angle's term over
+    interval i, :class:`_Input`) is a linear filter of its input, so it runs as ``lfilter`` calls."""
     from scipy.signal import lfilter
     N = len(y)
     F = Ad - np.outer(K, [1.0, 0.0])
     w = np.zeros((N, 2))
-    w[:-1] = np.outer(u[:-1], G0) + np.outer(u[1:], G1) + np.outer(y[:-1], K)
+    w[:-1] = W + np.outer(y[:-1], K)
     (f00, f01), (f10, f11) = F
     den = [1.0, -(f00 + f11), f00 * f11 - f01 * f10]
     S = np.column_stack([lfilter([0.0, 1.0, -f11], den, w[:, 0]) + lfilter([0.0, 0.0, f01], den, w[:, 1]),
@@ -205,6 +262,9 @@ class _Problem:
     fixed: dict[str, float]
     skip: int = 5
 
+    def __post_init__(self):
+        self.inp = _Input(self.t, self.alpha)
+
     def values(self, z) -> dict[str, float]:
         v = dict(self.fixed)
         v.update(zip(self.free, z))
@@ -214,19 +274,19 @@ class _Problem:
         k, a0, c, tau, lr, p = (v[n] for n in _NAMES)
         Ad, G0, G1, Q = _discrete(k, c, p, self.dt)
         K, S = _gain(Ad, Q, math.exp(lr))
-        u = _inputs(self.t, self.alpha, a0, tau)
-        return Ad, G0, G1, K, u
+        W, u = self.inp.terms(k, c, p, a0, tau, self.dt, hold=(Ad, G0, G1))
+        return Ad, W, K, u
 
     def innovations(self, v, return_state: bool = False):
-        Ad, G0, G1, K, u = self.predictor(v)
-        S, H, E = _run(Ad, G0, G1, K, u, self.y)
+        Ad, W, K, u = self.predictor(v)
+        S, H, E = _run(Ad, W, K, self.y)
         sl = slice(self.skip, None)
         coef, *_ = np.linalg.lstsq(H[sl], E[sl], rcond=None)
         e = E - H @ coef
         if return_state:
             # the predicted states with the fitted start: the zero-start states plus the free response
             Sx = S + _powers_seq(Ad - np.outer(K, [1.0, 0.0]), coef, len(self.y))
-            return e, Sx, (Ad, G0, G1, K, u)
+            return e, Sx, (Ad, W, K, u)
         return e[sl]
 
     def residual(self, z):
@@ -240,7 +300,7 @@ class _Problem:
         return r
 
 
-def ball_predictions(states: np.ndarray, Ad, G0, G1, u, horizon: int) -> np.ndarray:
+def ball_predictions(states: np.ndarray, Ad, W, horizon: int) -> np.ndarray:
     """k-step-ahead predictions of x: ``out[i]`` is x at sample i predicted from the one-step state at
     ``i - horizon + 1`` (data up to ``i - horizon``) run ``horizon - 1`` steps on the measured angle;
     NaN for the first ``horizon - 1`` samples."""
@@ -248,7 +308,7 @@ def ball_predictions(states: np.ndarray, Ad, G0, G1, u, horizon: int) -> np.ndar
     P = states.copy()
     for _ in range(horizon - 1):
         nxt = np.full_like(P, np.nan)
-        nxt[1:] = P[:-1] @ Ad.T + np.outer(u[:-1], G0) + np.outer(u[1:], G1)
+        nxt[1:] = P[:-1] @ Ad.T + W
         P = nxt
     return P[:, 0]
 
@@ -383,11 +443,11 @@ def _assemble(t, x, alpha, dt, n_est, n_val, fits, g, options, checks: bool = Tr
     for with_p, (prob, sol, s2, cov, cond) in fits.items():
         v = prob.values(sol.x)
         full = _Problem(t, alpha, x, dt, prob.free, prob.fixed, prob.skip)
-        e, states, (Ad, G0, G1, K, u) = full.innovations(v, return_state=True)
+        e, states, (Ad, W, K, u) = full.innovations(v, return_state=True)
         pred = {}
         vs = slice(n_est, None) if n_val else slice(prob.skip, None)
         for h in options.horizons:
-            ph = ball_predictions(states, Ad, G0, G1, u, h)
+            ph = ball_predictions(states, Ad, W, h)
             idx = np.arange(len(x))[vs]
             idx = idx[idx - h + 1 >= (n_est if n_val else prob.skip)]
             pred[str(h)] = fit_percent(x[idx], ph[idx]) if len(idx) > 2 else float("nan")
@@ -416,7 +476,7 @@ def _assemble(t, x, alpha, dt, n_est, n_val, fits, g, options, checks: bool = Tr
     ac = _autocorr(e_est, 10)
     details = {
         "model": "x'' = k sin(alpha(t - tau) - alpha0) - c x' - p x; innovations-form prediction error with a "
-                 "steady-state Kalman predictor (white acceleration and position noise), first-order hold on alpha",
+                 "steady-state Kalman predictor (white acceleration and position noise), a first-order hold of alpha",
         "free": list(prob.free), "position_term_used": choice,
         "fits_by_position_term": {("with" if wp else "without"): {"prediction_fit_pct": o["pred"],
                                                                   "cost": float(o["sol"].cost)}
@@ -442,11 +502,11 @@ def _baseline(t, x, alpha, dt, n_est, n_val, skip, options) -> dict[str, float]:
     best = _fit(prob, z0, lo, hi)[0]
     v = prob.values(best.x)
     full = _Problem(t, alpha, x, dt, free, fixed, skip)
-    _, states, (Ad, G0, G1, K, u) = full.innovations(v, return_state=True)
+    _, states, (Ad, W, K, u) = full.innovations(v, return_state=True)
     out = {}
     vs = np.arange(len(x))[n_est:] if n_val else np.arange(len(x))[skip:]
     for h in options.horizons:
-        ph = ball_predictions(states, Ad, G0, G1, u, h)
+        ph = ball_predictions(states, Ad, W, h)
         idx = vs[vs - h + 1 >= (n_est if n_val else skip)]
         out[str(h)] = fit_percent(x[idx], ph[idx]) if len(idx) > 2 else float("nan")
     return out

@@ -235,8 +235,10 @@ def _fit(A, B, data: IdData, feedback, controller, grey=None):
                                           return_x0=True)
         kind = "closed-loop simulation"
         if friction:
+            # from the logged start at rest, as the controller branch: the linear model's least-squares start
+            # is that model's, and a stick-slip loop run from it drifts off the log
             yhat = simulate_grey_state_feedback(grey[0], grey[1], feedback, data.e, data.dt_s,
-                                                reference=data.reference, x0=x0)
+                                                reference=data.reference, x0=[data.x[0], 0.0, data.theta[0], 0.0])
             kind += " of the grey box with friction"
     elif controller is not None and data.e is not None:
         yhat = _simulate_with_controller(A, B, controller, data.e, data.dt_s, data.reference,
