@@ -13,7 +13,12 @@ row "grey fric": ``identify --friction`` (K/R held), its fit that of the grey bo
 (control/identify/plant.py). Its ceiling on these logs: benchmarks/study_identify_ceiling.py. The
 5 s target covers the friction-free methods (the friction fit takes longer, README "Identifying a rig").
 
-Run: ``python benchmarks/bench_identify.py [--friction]`` (from any directory but the repository root).
+``--ball``: ``identify --method ball`` instead, on a lab-like log: the twin under the 4.4.2 controller
+tracking a 0.1 m square wave (period 8 s) for 40 s, resampled to a 10 Hz logger's 0.1 s by
+``import-log``'s resampling (models/foreign_log.py); printed: wall time, the rolling factor against the
+twin's (the spec's), the held-out 10-step prediction fit and any warning.
+
+Run: ``python benchmarks/bench_identify.py [--friction | --ball]`` (from any directory but the repository root).
 """
 
 from __future__ import annotations
@@ -26,7 +31,10 @@ import time
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--friction", action="store_true", help="motor friction on, dead-zone compensation on")
+    ap.add_argument("--ball", action="store_true", help="the ball row on a 10 Hz import of a tracking run")
     args = ap.parse_args(argv)
+    if args.ball:
+        return _ball()
 
     from ballbeam.control.deadzone import DeadZoneCompensator
     from ballbeam.control.excitation import bandlimited_noise
@@ -91,6 +99,38 @@ def main(argv=None) -> int:
               f"x {fit['x']:.1f} %, theta {fit['theta']:.1f} % (validation run)")
     print(f"slowest method: {worst:.2f} s for 20 s of 1 kHz data (target <= 5 s)")
     return 0 if worst <= 5.0 else 1
+
+
+def _ball() -> int:
+    import tempfile
+    from pathlib import Path
+
+    from ballbeam.control.identify import identify_ball
+    from ballbeam.control.presets import preset
+    from ballbeam.control.runtime import make_controller
+    from ballbeam.models.foreign_log import ImportOptions, import_log
+    from ballbeam.models.runlog import read_log
+    from ballbeam.models.spec import load_spec
+    from ballbeam.twin.scenario import Reference, Scenario
+    from ballbeam.twin.sim import simulate
+
+    spec = load_spec()
+    run = simulate(spec, make_controller(preset(spec, "4.4.2"), 1e-3, spec.motor_voltage_limit_V),
+                   Scenario(duration_s=40.0, reference=Reference(kind="square", amplitude=0.1, period_s=8.0)),
+                   plant="twin", seed=5)
+    with tempfile.TemporaryDirectory() as d:
+        src = run.write_log(Path(d) / "twin.csv")
+        import_log(src, Path(d) / "lab.csv", ImportOptions(resample_dt_s=0.1))
+        _, data = read_log(Path(d) / "lab.csv", require=("t", "x", "theta"))
+    t0 = time.perf_counter()
+    r = identify_ball(data["t"], data["x"], data["theta"], g=spec.environment.gravity_m_s2)
+    wall = time.perf_counter() - t0
+    rf, se = r.parameters["rolling_factor"], r.stderr["rolling_factor"]
+    print(f"ball row on {len(data['t'])} samples at 10 Hz: {wall:.2f} s wall; rolling factor {rf:.4f} +- {se:.4f} "
+          f"against the twin's {spec.rolling_factor:.4f} ({100 * (rf / spec.rolling_factor - 1):+.2f} %); held-out "
+          f"10-step prediction fit {r.prediction_fit_pct['10']:.1f} % (without the angle "
+          f"{r.baseline_fit_pct['10']:.1f} %); warnings: {r.warnings or 'none'}")
+    return 0
 
 
 if __name__ == "__main__":

@@ -182,7 +182,7 @@ def test_cli_ball_json_and_the_spec_overlay(ball_log, tmp_path, capsys):
                 "delay_s", "prediction_fit_pct", "warnings"):
         assert key in out, key
     assert set(out["prediction_fit_pct"]) == {"1", "10", "20"} and out["warnings"] == []
-    assert out["n_samples"] == n and out["rate_Hz"] == pytest.approx(10.0) and out["duration_s"] == pytest.approx(60)
+    assert out["n_samples"] == n and out["rate_Hz"] == pytest.approx(10.0) and out["duration_s"] == pytest.approx(59.9)
     # an imported log's rig is not the thesis rig: no overlay on the default spec
     ov = tmp_path / "rig.toml"
     assert main(["identify", str(log), "--method", "ball", "--write-spec", str(ov)]) == 2
@@ -193,7 +193,7 @@ def test_cli_ball_json_and_the_spec_overlay(ball_log, tmp_path, capsys):
     # the human-readable output names the log's length and the held-out fit
     assert main(["identify", str(log), "--method", "ball"]) == 0
     text = capsys.readouterr().out
-    assert "600 samples at 10 Hz, 60.000 s of log" in text and "10-step" in text
+    assert "600 samples at 10 Hz, 59.900 s of log" in text and "10-step" in text
 
 
 def test_cli_ball_refuses_what_it_does_not_use(ball_log, tmp_path, capsys):

@@ -64,12 +64,12 @@ def test_the_cli_on_it_exits_with_warnings_or_one_line(forced, tmp_path, capsys)
         if rc == 0:
             out = json.loads(cap.out)
             assert out["warnings"] and all(f"warning: {w}" in cap.err for w in out["warnings"])
-            assert out["n_samples"] == 600 and out["duration_s"] == pytest.approx(12.0, abs=0.05)
+            assert out["n_samples"] == 600 and out["duration_s"] == pytest.approx(11.98, abs=1e-6)
         else:
             assert cap.err.count("\n") == 1
     assert main(["identify", str(log)]) == 0
     cap = capsys.readouterr()
-    assert "600 samples at 50 Hz, 12.000 s of log" in cap.out and "do not trust" in cap.out
+    assert "600 samples at 50 Hz, 11.980 s of log" in cap.out and "do not trust" in cap.out
 
 
 def test_a_numerical_failure_inside_a_method_is_one_line(forced, monkeypatch):

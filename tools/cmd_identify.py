@@ -253,7 +253,7 @@ def run(args) -> int:
         print(json.dumps(out))
         return 0
     print(f"identify {args.log}: {args.method} box, {res.n_samples} samples at {1 / res.dt_s:.4g} Hz, "
-          f"{res.n_samples * res.dt_s:.3f} s of log"
+          f"{(res.n_samples - 1) * res.dt_s:.3f} s of log"
           + (f" (fitted on the first {res.details['identification_samples']})" if vf else ""))
     print("  parameters (estimate +- standard error):")
     for k, v in res.parameters.items():
@@ -332,7 +332,7 @@ def _run_ball(args, spec, meta, data, angle: str, vf: float) -> int:
         "prediction_fit_pct": res.prediction_fit_pct,
         "baseline_fit_pct": res.baseline_fit_pct,
         "validate_fraction": vf, "n_samples": n, "n_estimation": res.n_estimation, "n_validation": res.n_validation,
-        "dt_s": res.dt_s, "rate_Hz": 1.0 / res.dt_s, "duration_s": n * res.dt_s,
+        "dt_s": res.dt_s, "rate_Hz": 1.0 / res.dt_s, "duration_s": (n - 1) * res.dt_s,
         "source": meta.get("source"), "details": res.details, "warnings": list(res.warnings),
     }
 
@@ -366,7 +366,7 @@ def _run_ball(args, spec, meta, data, angle: str, vf: float) -> int:
     def pm(name, unit="", scale=1.0, fmt=".4g"):
         v, s = p[name] * scale, se.get(name)
         return f"{v:{fmt}}" + (f" +- {s * scale:.2g}" if s is not None and math.isfinite(s) else "") + unit
-    print(f"identify {args.log}: ball row, {n} samples at {1 / res.dt_s:.4g} Hz, {n * res.dt_s:.3f} s of log "
+    print(f"identify {args.log}: ball row, {n} samples at {1 / res.dt_s:.4g} Hz, {(n - 1) * res.dt_s:.3f} s of log "
           f"(fitted on the first {res.n_estimation}, {res.n_validation} held out)")
     print("  x'' = k sin(alpha(t - tau) - alpha0) - c x' - p x   (alpha: the column " + angle + ")")
     print(f"    ball gain k       {pm('ball_gain_m_s2_per_rad', ' m/s^2/rad')}")

@@ -56,6 +56,17 @@ Methods
     and the order-4 subspace estimate is then often far off (on twin data it is never the
     better start).
 
+``ball`` (:func:`identify_ball`, :mod:`.ball`)
+    The ball row alone, from the beam angle to the ball position, for any lab's log (no voltage needed):
+    ``x'' = k sin(alpha - alpha0) - c x'`` (a delay, a position term where the data need it) by the
+    prediction error of a steady-state Kalman predictor (innovations form), which works on the unstable ball
+    in open or closed loop; the held-out k-step-ahead prediction fit, beside the same predictor without the
+    angle.
+
+Every result carries ``warnings`` (:mod:`.checks`): a fit under 50 %, a parameter outside its physical range,
+a parameter the log does not determine, a log too slow for the model; numerical failures inside a method are
+an :class:`IdentificationError` (one line).
+
 sippy-unipi (PARSIM-K) was not used: the joint input-output form makes a plain open-loop
 subspace method consistent on closed-loop data, and PI-MOESP is 60 lines of numpy.
 
@@ -67,12 +78,18 @@ simulated from ``e`` (and the reference), with a runtime controller object the l
 simulated step by step with it (and with a :class:`LoopChain`, with the position sensor's
 low-pass and the command path the controller sees on the rig; with ``friction`` the plant is the
 grey box as fitted, :class:`~.plant.GreyPlant`, friction and exact ball kinematics included); with
-neither, each block is simulated from the other's measured output. On a closed-loop log with
-friction no free run reaches 90 %: benchmarks/study_identify_ceiling.py measures the ceiling. :func:`fit_ceiling_percent` is the fit a perfect
-model reaches through white measurement noise, ``100 (1 - sigma_n / std(y))``. :func:`coherence` follows MATLAB mscohere: symmetric Hann window of 1024,
-75 % overlap, no detrending.
+neither, each block is simulated from the other's measured output. With ``friction`` every one of these
+simulations runs the grey box with its friction (:class:`~.plant.GreyPlant`, :func:`~.simulation.
+simulate_grey_state_feedback`, the beam block's Coulomb law), and the linear model's fit by the same
+simulation is reported beside it. Where a closed-loop log has noise inside the loop and a small excitation
+no free run follows it: benchmarks/study_identify_ceiling.py measures that ceiling.
+:func:`fit_ceiling_percent` is the fit a perfect model reaches through white measurement noise,
+``100 (1 - sigma_n / std(y))``. :func:`coherence` follows MATLAB mscohere (symmetric Hann window of 1024, 75 %
+overlap, no detrending) with the window halved until Welch's averaging has 8 segments or more: with one the
+coherence is 1 whatever the signals; a log too short for a 64-sample window gets none.
 
-The package: :mod:`.data` (preparing a run, fit measures, coherence), :mod:`.chain`
+The package: :mod:`.data` (preparing a run, fit measures, coherence), :mod:`.ball` (the ball row),
+:mod:`.checks` (the warnings), :mod:`.chain`
 (:class:`LoopChain`), :mod:`.blocks` (the decoupled block fits), :mod:`.simulation`
 (closed-loop and decoupled simulation, :func:`validate`), :mod:`.plant` (the grey box with friction as a plant), :mod:`.subspace` (PI-MOESP),
 :mod:`.methods` (grey, structured, black; :func:`identify`), :mod:`.result` and
@@ -87,9 +104,11 @@ from .result import IdentificationResult
 from .simulation import simulate_closed_loop, validate
 from .subspace import moesp
 from .methods import identify
-from .overlay import overlay_values, overlay_text
+from .ball import BallOptions, BallResult, identify_ball
+from .overlay import overlay_values, overlay_text, ball_overlay_text
 
 __all__ = ["IdentificationError", "IdData", "IdentificationResult", "prepare_data", "identify",
            "fit_percent", "coherence", "simulate_closed_loop", "validate", "overlay_values", "overlay_text",
            "GREY_PARAMETERS", "SPEC_GREY_PARAMETERS", "MIN_SAMPLES", "STATES", "LoopChain",
-           "fit_ceiling_percent", "moesp", "grey_entries"]
+           "fit_ceiling_percent", "moesp", "grey_entries", "identify_ball", "BallOptions", "BallResult",
+           "ball_overlay_text"]

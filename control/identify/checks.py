@@ -205,8 +205,8 @@ def ball_warnings(res, t, x, alpha, g, options) -> list[str]:
                    f"predict the ball")
     if math.isfinite(p10) and math.isfinite(b10) and p10 < b10 + BASELINE_MARGIN_PCT:
         out.append(f"the model predicts the {where} part 10 steps ahead at {_pct(p10)}, not {BASELINE_MARGIN_PCT:g} "
-                   f"points better than a ball that ignores the beam angle ({_pct(b10)}): the log shows no effect of "
-                   f"the angle on the ball")
+                   f"points better than a ball that ignores the beam angle ({_pct(b10)}): there the angle adds "
+                   f"nothing to the prediction")
     if k <= 0:
         out.append(f"the ball gain {k:.4g} m/s^2/rad is not positive: the ball would roll uphill (check the angle's "
                    f"sign and units: --scale beam_angle=deg for degrees)")

@@ -85,6 +85,6 @@ class IdentificationResult:
             "A": self.A, "B": self.B, "C": self.C, "D": self.D,
             "parameters": self.parameters, "stderr": self.stderr, "fit_percent": self.fit_percent,
             "fit_kind": self.fit_kind, "dt_s": self.dt_s, "n_samples": self.n_samples,
-            "rate_Hz": 1.0 / self.dt_s if self.dt_s else None, "duration_s": self.n_samples * self.dt_s,
+            "rate_Hz": 1.0 / self.dt_s if self.dt_s else None, "duration_s": (self.n_samples - 1) * self.dt_s,
             "elapsed_s": self.elapsed_s, "details": self.details, "warnings": list(self.warnings),
         })
