@@ -59,6 +59,8 @@ def _io(args) -> tuple[list[str], list[str]]:
         return writes, reads          # writes the checkout's models/ by design
     if verb == "simulate" and args.out:
         writes += [f"{args.out.rstrip('/')}/run.csv", f"{args.out.rstrip('/')}/run.png"]
+    elif verb == "import-log":      # DIR/run.csv and its sidecar; its SRC is another lab's file, outside out/
+        writes.append(f"{args.out.rstrip('/')}/run.csv")
     elif getattr(args, "out", None):
         writes.append(args.out)
     for key in ("save", "write_spec", "plot", "output"):
