@@ -1,8 +1,10 @@
-"""The README's examples stay true: every ``ballbeam`` command in its ```sh blocks parses (the verb
-and every option exist, every choice is valid), writes only under the gitignored ``out/`` folder,
-each to its own name, and every log an example reads is one an earlier example writes.
+"""The README's and the docs' examples stay true: every ``ballbeam`` command in their ```sh blocks
+parses (the verb and every option exist, every choice is valid), writes only under the gitignored
+``out/`` folder, each to its own name across all pages, and every log an example reads is one an
+earlier example writes (the pages in reading order: the README, then the docs it links, in the order
+it links them); every docs page is linked from the README.
 
-Nothing is run: the commands go through the real parser (``ballbeam.tools.cli.build_parser``).
+Nothing is run here: the commands go through the real parser (``ballbeam.tools.cli.build_parser``).
 """
 
 from __future__ import annotations
@@ -22,10 +24,23 @@ README = ROOT / "README.md"
 OUT = "out"
 
 
-def readme_commands() -> list[str]:
-    """Every ``ballbeam ...`` command of the README's ```sh blocks, continuation lines joined,
-    comments dropped, in order."""
+def pages() -> list[Path]:
+    """The README, then every page it links (docs/*.md, models/README.md) in the order it links them,
+    then any docs page it does not link (test_every_docs_page_is_linked fails on those)."""
     text = README.read_text(encoding="utf-8")
+    linked = []
+    for m in re.finditer(r"\]\(((?:docs/[\w.-]+|models/README)\.md)(?:#[\w-]*)?\)", text):
+        p = ROOT / m.group(1)
+        if p not in linked and p.exists():     # a missing page fails test_every_relative_link_resolves
+            linked.append(p)
+    rest = [p for p in sorted((ROOT / "docs").glob("*.md")) if p not in linked]
+    return [README] + linked + rest
+
+
+def page_commands(page: Path) -> list[str]:
+    """Every ``ballbeam ...`` command of a page's ```sh blocks, continuation lines joined,
+    comments dropped, in order."""
+    text = page.read_text(encoding="utf-8")
     cmds = []
     for block in re.findall(r"^```sh\n(.*?)^```", text, flags=re.S | re.M):
         block = re.sub(r"\\\n\s*", " ", block)
@@ -37,7 +52,10 @@ def readme_commands() -> list[str]:
     return cmds
 
 
-COMMANDS = readme_commands()
+PAGES = pages()
+#: (page, command) in reading order
+ALL = [(p.relative_to(ROOT).as_posix(), c) for p in PAGES for c in page_commands(p)]
+COMMANDS = [c for page, c in ALL if page == "README.md"]
 
 
 def _parse(cmd: str):
@@ -90,29 +108,48 @@ def test_the_readme_has_commands_for_every_verb():
     from ballbeam.tools.cli import COMMANDS as VERBS
     seen = {shlex.split(c)[1] for c in COMMANDS}
     assert set(VERBS) <= seen, f"verbs with no README example: {sorted(set(VERBS) - seen)}"
-    calibrate = {shlex.split(c)[2] for c in COMMANDS if shlex.split(c)[1] == "calibrate"}
+    calibrate = {shlex.split(c)[2] for _, c in ALL if shlex.split(c)[1] == "calibrate"}
     assert {"pendulum", "position-sensor", "encoder", "deadzone"} <= calibrate
 
 
-@pytest.mark.parametrize("cmd", COMMANDS)
-def test_readme_command_parses(cmd):
+def test_every_docs_page_is_linked_from_the_readme():
+    text = README.read_text(encoding="utf-8")
+    for p in sorted((ROOT / "docs").glob("*.md")):
+        assert f"](docs/{p.name}" in text, f"docs/{p.name} is not linked from the README"
+
+
+def test_every_relative_link_resolves():
+    for page in PAGES:
+        text = page.read_text(encoding="utf-8")
+        for target in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", text):
+            if re.match(r"[a-z]+:", target):
+                continue      # a web address
+            assert (page.parent / target).exists(), f"{page.relative_to(ROOT)}: broken link {target}"
+
+
+def test_the_readme_is_a_front_page():
+    assert len(README.read_text(encoding="utf-8").splitlines()) <= 300
+
+
+@pytest.mark.parametrize("page,cmd", ALL)
+def test_example_command_parses(page, cmd):
     args = _parse(cmd)
-    assert getattr(args, "_run", None), f"no verb: {cmd}"
+    assert getattr(args, "_run", None), f"{page}: no verb: {cmd}"
 
 
-def test_readme_outputs_are_under_out_distinct_and_inputs_are_written_first():
+def test_outputs_are_under_out_distinct_and_inputs_are_written_first():
     written: dict[str, str] = {}
-    for cmd in COMMANDS:
+    for page, cmd in ALL:
         args = _parse(cmd)
         writes, reads = _io(args)
         for r in reads:
-            if r.startswith("models/"):
+            if r.startswith("models/") or r.startswith("examples/"):
                 continue       # the repository's own data
-            assert r in written, f"{cmd}: reads {r}, which no earlier README command writes"
+            assert r in written, f"{page}: {cmd}: reads {r}, which no earlier example writes"
         for w in writes:
-            assert PurePosixPath(w).parts[0] == OUT, f"{cmd}: writes {w} outside {OUT}/"
-            assert w not in written, f"{cmd}: writes {w}, as `{written.get(w)}` does before it"
-            written[w] = cmd
+            assert PurePosixPath(w).parts[0] == OUT, f"{page}: {cmd}: writes {w} outside {OUT}/"
+            assert w not in written, f"{page}: {cmd}: writes {w}, as `{written.get(w)}` does before it"
+            written[w] = f"{page}: {cmd}"
     assert len(written) > 20
 
 
