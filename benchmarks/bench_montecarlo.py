@@ -22,22 +22,23 @@ def main(argv=None) -> int:
     ap.add_argument("--controller", default="4.6")
     ap.add_argument("--threads", type=int, default=0)
     ap.add_argument("--physics-dt", type=float, default=None,
-                    help="physics step (s) (default: the plants' DEFAULT_PHYSICS_DT_S)")
+                    help="physics step (s) (default: the spec's sampling.physics_dt_s)")
     args = ap.parse_args(argv)
 
     from bench_robustness import floor_rate
 
     from ballbeam.control.presets import preset
     from ballbeam.models import model as mm
+    from ballbeam.models.mjcf import physics_dt_s_for
     from ballbeam.models.spec import load_spec
-    from ballbeam.twin.batch_loop import cores, physics_step_s
+    from ballbeam.twin.batch_loop import cores
     from ballbeam.twin.montecarlo import monte_carlo
 
     spec = load_spec()
-    h = physics_step_s(args.physics_dt)
+    h = physics_dt_s_for(spec, args.physics_dt)
     threads = args.threads or cores()
     steps = args.nsim * round(args.duration / h)
-    rate, rate_cpu = floor_rate(mm.load_model(spec, timestep_s=h), threads)
+    rate, rate_cpu = floor_rate(mm.load_model(spec, physics_dt_s=h), threads)
     floor_s, floor_cpu = steps / rate, steps / rate_cpu
     t0, c0 = time.perf_counter(), time.process_time()
     res = monte_carlo(spec, preset(spec, args.controller), nsim=args.nsim, duration_s=args.duration,

@@ -4,7 +4,7 @@ One controller, one family (``parameters``, today's Monte Carlo), NSIM x DURATIO
 WORKERS cores, all in one run:
 
 1. the floor: open-loop ``mujoco.rollout`` of the same model at the same physics step (default:
-   the plants' ``DEFAULT_PHYSICS_DT_S``, 0.25 ms) on WORKERS threads (a sample of the steps,
+   the spec's ``sampling.physics_dt_s``, 0.25 ms) on WORKERS threads (a sample of the steps,
    scaled to NSIM x DURATION), at rest and replaying 20 closed-loop twins' voltages;
 2. ``local``: the study's chunk loop on ``mujoco.batch`` with WORKERS threads;
 3. ``ray``: the same chunks as Ray tasks on a local instance of WORKERS CPUs; Ray's start-up
@@ -68,17 +68,17 @@ def main(argv=None) -> int:
     ap.add_argument("--chunk-size", type=int, default=None, help="Ray chunk (default nsim / workers)")
     ap.add_argument("--no-ray", action="store_true")
     ap.add_argument("--physics-dt", type=float, default=None,
-                    help="physics step (s) of the floor and the study (default: the plants' DEFAULT_PHYSICS_DT_S)")
+                    help="physics step (s) of the floor and the study (default: the spec's sampling.physics_dt_s)")
     args = ap.parse_args(argv)
 
     from ballbeam.models import model as mm
+    from ballbeam.models.mjcf import physics_dt_s_for
     from ballbeam.models.spec import load_spec
-    from ballbeam.twin.batch_loop import physics_step_s
     from ballbeam.twin.robustness.study import StudyOptions, run_study
 
     spec = load_spec()
-    h = physics_step_s(args.physics_dt)
-    model = mm.load_model(spec, timestep_s=h)
+    h = physics_dt_s_for(spec, args.physics_dt)
+    model = mm.load_model(spec, physics_dt_s=h)
     nsub = round(1.0 / spec.sampling.control_rate_Hz / h)
     steps = args.nsim * round(args.duration / h)
     rate, rate_cpu = floor_rate(model, args.workers)

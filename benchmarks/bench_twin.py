@@ -21,7 +21,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--duration", type=float, default=20.0)
-    ap.add_argument("--physics-dt", type=float, default=None, help="physics step (s); default the twin's")
+    ap.add_argument("--physics-dt", type=float, default=None, help="physics step (s); default the spec's sampling.physics_dt_s")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
 
@@ -51,7 +51,7 @@ def main(argv=None) -> int:
 
     from ballbeam.models.model import load_model, place_ball
     h = twin.physics_dt_s
-    m = load_model(spec, timestep_s=h)
+    m = load_model(spec, physics_dt_s=h)
     dd = mujoco.MjData(m)
     bare = []
     for _ in range(args.repeat):

@@ -1,11 +1,12 @@
 """The twins behind the Gymnasium environments: one (:class:`ScalarTwin`) and a batch (:class:`BatchTwin`).
 
-Both call the single implementations: the plant of ``twin.sim.make_plant``, the chain's
-:class:`~ballbeam.models.chain.ChainConstants` (the scalar twin steps it through
-:class:`~ballbeam.control.closed_loop.ChainedPlant` and
-:class:`~ballbeam.models.chain.CommandConditioner`, the batch through
-:class:`~ballbeam.models.chain.BatchChain`), each sub-env's noise as its
-:class:`~ballbeam.models.chain.SignalChain` draws it, and ``models.model.ball_x_m``.
+Both step the closed-loop period of :func:`ballbeam.control.closed_loop.period` with the agent's
+action in the controller's place: the chain's own steps (:func:`ballbeam.models.chain.chain_steps`:
+``condition``, ``actuate``, then the plant, then ``sense`` and ``calibrate``; floats for one env through
+:class:`~ballbeam.control.closed_loop.ChainedPlant`, numpy over the sub-envs for the batch), on the
+chain's :class:`~ballbeam.models.chain.ChainConstants`, with each sub-env's noise as its
+:class:`~ballbeam.models.chain.SignalChain` draws it, the plant of ``twin.sim.make_plant`` and
+``models.model.ball_x_m``.
 
 Computation delay (``Randomisation.delay_s``): ``D`` physics steps between a sample and the
 output it computes, ``D = q n + r`` with ``n`` physics steps a period: ``q`` whole periods in
@@ -17,28 +18,21 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import replace
 
 import numpy as np
 
 from ballbeam.twin.batch_loop import DelayLine
 from ballbeam.twin.batch_loop import cores as _cores
 
-from ._chain_draws import nominal_resolution, with_sensor_gain
+from ._chain_draws import nominal_resolution
 from ._layout import MODEL_FIELDS, Layout, ModelDraws
 from .episode import Episode
 
-__all__ = ["ScalarTwin", "BatchTwin", "RateFilter", "physics_step_s", "noise_spec", "RATE_CUTOFF_HZ"]
+__all__ = ["ScalarTwin", "BatchTwin", "RateFilter", "noise_spec", "RATE_CUTOFF_HZ"]
 
 #: The corner of the filtered differences the state-feedback controllers use (Hz): the default of
 #: ``control.runtime.StateFeedback`` and of ``build_controller``'s designs.
 RATE_CUTOFF_HZ = 50.0
-
-
-def physics_step_s(spec) -> float:
-    """The twin's physics step (s), read back from the compiled model."""
-    from ballbeam.models.model import load_model
-    return float(load_model(spec).opt.timestep)
 
 
 def noise_spec(spec, scale: float):
@@ -77,7 +71,7 @@ def _twin_plant(spec, dt_s: float, chain):
 
 class ScalarTwin:
     """The twin with the full chain, one inner tick at a time, in :func:`ballbeam.twin.sim.simulate`'s
-    order (sense -> calibrate -> [action] -> condition -> actuate -> advance), on
+    order (sense -> calibrate -> [action] -> condition -> actuate -> advance): the chain's steps of
     :class:`~ballbeam.control.closed_loop.ChainedPlant`.
 
     ``reset`` returns the sensed ``(x, x_dot, theta, theta_dot)`` of sample 0; ``tick(u_cmd)``
@@ -85,13 +79,12 @@ class ScalarTwin:
     """
 
     def __init__(self, spec, dt_s: float, *, friction: bool = True, inductance: bool = True, noise: bool = True):
-        from ballbeam.models.chain import Chain, ChainConstants, CommandConditioner
+        from ballbeam.models.chain import Chain, ChainConstants
 
         self.spec, self.dt_s = spec, float(dt_s)
         self.chain = Chain(friction=friction, inductance=inductance, noise=noise)
         self.plant = _twin_plant(spec, self.dt_s, self.chain)
         self.constants = ChainConstants.from_spec(spec, self.dt_s, self.chain)
-        self.cond = CommandConditioner.from_constants(self.constants)
         self.amp = self.constants.amplifier_gain
         self.rates = RateFilter(self.dt_s)
         self.layout = Layout(spec, self.plant)
@@ -105,6 +98,11 @@ class ScalarTwin:
     @property
     def model(self):
         return self.plant.model
+
+    @property
+    def physics_dt_s(self) -> float:
+        """The plant's physics step (s): the spec's ``sampling.physics_dt_s``."""
+        return float(self.plant.physics_dt_s)
 
     @property
     def substeps(self) -> int:
@@ -132,16 +130,17 @@ class ScalarTwin:
             ChainConstants.from_spec(noise_spec(self.spec, ep.noise_scale), self.dt_s, self.chain)
         if ep.resolution is not None:
             c = c.with_resolution(self.spec, *ep.resolution)
-        self._cal = c                             # the calibration: the nominal sensor gain
+        # the plant's sensor at the drawn gain, the calibration at the nominal one
         self.rig = ChainedPlant(self.spec, self.plant, self.dt_s, seed=ep.chain_seed, noise_samples=n_samples,
-                                constants=with_sensor_gain(c, ep.sensor_gain))
+                                constants=c, sensor_gain_factor=ep.sensor_gain)
+        steps = self.rig.sc.steps
+        self._calibrate, self._condition = steps.calibrate, steps.condition
         q, r = divmod(int(ep.delay_steps), self.substeps)
         self.delay_steps = int(ep.delay_steps)
         self.plant.delay_steps = r        # the plant holds its last input for r physics steps
         self._line = deque([0.0] * q) if q else None
         self.rig.reset(ep.x0_m, 0.0)              # the plant's reset clears the applied forces: the drawn
         self.plant.data.qfrc_applied[self.draws.hinge_dof] = self._torque   # friction's constant part after it
-        self.cond.reset()
         self.board_V = self.motor_V = 0.0
         x, th = self._measure()
         self._rs = self.rates.start(x, th)
@@ -149,11 +148,11 @@ class ScalarTwin:
 
     def _measure(self) -> tuple[float, float]:
         counts, v_ai = self.rig.sense()
-        return self._cal.calibrate(counts, v_ai)
+        return self._calibrate(counts, v_ai)
 
     def tick(self, u_cmd_V: float) -> tuple[float, float, float, float]:
         rig = self.rig
-        b, u = rig.actuate(self.cond(u_cmd_V / self.amp))
+        b, u = rig.actuate(self._condition(u_cmd_V / self.amp))
         self.board_V, self.motor_V = b, u
         line = self._line
         if line is not None:        # q whole periods of computation delay
@@ -177,28 +176,16 @@ class ScalarTwin:
         return bool(self.plant.left_beam)
 
 
-class _Feed:
-    """Pre-drawn noise in :class:`~ballbeam.models.chain.BatchChain`'s generator slot: each
-    ``standard_normal(n)`` returns the next column given (the chain's constants carry unit
-    levels, so the values go in unscaled: exactly the noise of each sub-env's SignalChain)."""
-
-    def __init__(self):
-        self.cols = iter(())
-
-    def standard_normal(self, n: int) -> np.ndarray:
-        return next(self.cols)
-
-
 class BatchTwin:
-    """``nsim`` twins in one ``mujoco.batch.Batch`` with :class:`~ballbeam.models.chain.BatchChain`,
-    an env step at a time.
+    """``nsim`` twins in one ``mujoco.batch.Batch`` with the chain's steps on numpy arrays
+    (:func:`~ballbeam.models.chain.chain_steps`), an env step at a time.
 
     The command path of a held action does not depend on the sensors, so one env step is: the
     chain's ``condition`` and ``actuate`` over its ``m`` ticks (numpy over the envs, a loop over
     the ticks), one ``Batch.rollout`` of ``m n`` physics steps (``n`` a period) recording
-    ``qpos``, then the chain's ``sense`` over the states at the ends of the periods. The
-    constants are the scalar twin's; each sub-env's noise is what ``SignalChain`` draws for its
-    seed, so a sim and a :class:`ScalarTwin` with the same seed agree bit for bit.
+    ``qpos``, then the chain's ``sense`` and ``calibrate`` over the states at the ends of the
+    periods. The constants are the scalar twin's; each sub-env's noise is what ``SignalChain``
+    draws for its seed, so a sim and a :class:`ScalarTwin` with the same seed agree bit for bit.
     """
 
     def __init__(self, spec, dt_s: float, nsim: int, n_samples: int, *, friction: bool = True,
@@ -216,11 +203,7 @@ class BatchTwin:
         self.stop_x_m = plant.stop_x_m
         self.layout = Layout(spec, plant)
         self.draws = ModelDraws(self.model, self.ix, spec, friction)
-        self.constants = c = ChainConstants.from_spec(spec, self.dt_s, self.chain)
-        # the noise comes from _Feed already scaled: unit levels where the chain has noise
-        self._unit = replace(c, position_noise_V=1.0 if c.position_noise_V else 0.0,
-                             input_noise_V=1.0 if c.input_noise_V else 0.0)
-        self._feed = _Feed()
+        self.constants = ChainConstants.from_spec(spec, self.dt_s, self.chain)
         self.rates = RateFilter(self.dt_s)
         self.batch = mbatch.Batch(self.model, nsim=self.nsim, nthread=nthread or _cores())
         self._qpos, self._qvel = self.batch.bind("qpos"), self.batch.bind("qvel")
@@ -263,11 +246,17 @@ class BatchTwin:
         r = self.resolution[ids]
         return c.with_resolution(self.spec, r[:, 0], r[:, 1], r[:, 2])
 
+    @property
+    def physics_dt_s(self) -> float:
+        """The physics step (s): the spec's ``sampling.physics_dt_s``, the scalar twin's."""
+        return float(self._plant.physics_dt_s)
+
     def _chain(self, ids: np.ndarray):
-        from ballbeam.models.chain import BatchChain
-        ch = BatchChain(self._constants(ids, self._unit), ids.size, self._feed, sensor_gain_factor=self.sensor_gain[ids])
-        ch.v_sen, ch.state = self.v_sen[ids], self.cmd_state[ids]
-        return ch
+        """(state, steps) of the chain of the sims ``ids``: their filters' states, their resolutions'
+        constants (calibrated at the nominal sensor gain), their sensors' gains."""
+        from ballbeam.models.chain import NUMPY, ChainState, chain_steps
+        st = ChainState(self.v_sen[ids], self.cmd_state[ids])
+        return st, chain_steps(NUMPY, self._constants(ids, self.constants), st, self.sensor_gain[ids])
 
     def reset(self, ids: np.ndarray, eps: list[Episode]) -> None:
         """Start the sims ``ids`` at rest on their episodes ``eps`` (the single env's draws)."""
@@ -309,9 +298,8 @@ class BatchTwin:
         self._line.set_delay(ids, self.delay_q[ids])
         self._w_last[ids] = 0.0
         self.k[ids] = 0
-        ch = self._chain(ids)
-        ch.reset(x0_m)                                   # the sensor filter settled at the ball
-        self.v_sen[ids], self.cmd_state[ids] = ch.v_sen, 0.0
+        self.v_sen[ids] = self._chain(ids)[1].sensor_V(x0_m)      # the sensor filter settled at the ball
+        self.cmd_state[ids] = 0.0
         self.board_V[ids] = 0.0
         self.motor_V[ids] = 0.0
         self.at_stop[ids] = False
@@ -325,18 +313,17 @@ class BatchTwin:
         if alphas is not None:
             self.alpha_true[ids] = alphas[:, -1]
         k0 = self.k[ids]
-        ch = self._chain(ids)
-        c = self._constants(ids, self.constants)     # calibrated for the sims' resolutions, at the nominal gain
+        st, steps = self._chain(ids)
+        sense, calibrate = steps.sense, steps.calibrate
         rates = self.rates
         rs = (self.vx[ids], self.vth[ids], self.prev_x[ids], self.prev_th[ids])
         m = xs.shape[1]
-        self._feed.cols = (self.pos_n[ids, k0 + j] for j in range(m))
         for j in range(m):
-            counts, v_ai = ch.sense(xs[:, j], ths[:, j] + self.ang_n[ids, k0 + j])
-            x, th = c.calibrate(counts, v_ai)
+            counts, v_ai = sense(xs[:, j], ths[:, j], self.pos_n[ids, k0 + j], self.ang_n[ids, k0 + j])
+            x, th = calibrate(counts, v_ai)
             rs = rates.start(x, th) if (first and j == 0) else rates.step(rs, x, th)
         self.k[ids] = k0 + m
-        self.v_sen[ids] = ch.v_sen
+        self.v_sen[ids] = st.v_sen
         self.vx[ids], self.vth[ids], self.prev_x[ids], self.prev_th[ids] = rs
         self.obs[ids] = np.stack([rs[2], rs[0], rs[3], rs[1]], axis=1)
         self.x_true[ids], self.th_true[ids] = xs[:, -1], ths[:, -1]
@@ -349,27 +336,26 @@ class BatchTwin:
         n = ids.size
         if n == 0:
             return
-        c = self.constants
-        ch = self._chain(ids)
-        b_cmd = np.asarray(u_cmd_V, dtype=float) / c.amplifier_gain
+        st, steps = self._chain(ids)
+        condition, actuate = steps.condition, steps.actuate
+        b_cmd = np.asarray(u_cmd_V, dtype=float) / self.constants.amplifier_gain
         ns = self.nsub
         ctrl = np.empty((n, m * ns, 1))
         k0 = self.k[ids] - 1          # the input noise of the sample sensed last
-        self._feed.cols = (self.in_n[ids, k0 + j] for j in range(m))
         r = self.delay_r[ids]
         line = self._line
         w_prev = self._w_last[ids]
         hold = bool(r.any())
         sub = np.arange(ns)[None, :]
         for j in range(m):
-            bo, u = ch.actuate(ch.condition(b_cmd))
-            w = line.push(u, ids) + ch.input_noise()     # q whole periods: u of q ticks ago
+            bo, u = actuate(condition(b_cmd))
+            w = line.push(u, ids) + self.in_n[ids, k0 + j]     # q whole periods: u of q ticks ago
             if hold:                  # the first r physics steps of the period hold the last input
                 ctrl[:, j * ns:(j + 1) * ns, 0] = np.where(sub < r[:, None], w_prev[:, None], w[:, None])
             else:
                 ctrl[:, j * ns:(j + 1) * ns, 0] = w[:, None]
             w_prev = w
-        self.cmd_state[ids] = ch.state
+        self.cmd_state[ids] = st.cmd
         self._w_last[ids] = w_prev
         self.board_V[ids], self.motor_V[ids] = bo, u
         rec = self.batch.rollout(m * ns, control=ctrl, control_spec=self._ctrl_spec, record=("qpos",), ids=ids)["qpos"]

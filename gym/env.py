@@ -55,7 +55,7 @@ class BallBeamEnv(gym.Env):
         self.action_space = action_space(self.v_max)
         self.observation_space = observation_space(spec, dt)
         self.twin = B.ScalarTwin(spec, dt, friction=o.friction, inductance=o.inductance, noise=o.noise)
-        self.physics_step_s = float(self.twin.model.opt.timestep)
+        self.physics_dt_s = self.twin.physics_dt_s
         self.resolution = B.nominal_resolution(spec)
         self.theta_limit_rad = float(spec.measured_angle_limit_rad)   # the beam's, or a lever-arm servo's
         self.travel_m = float(spec.limits.ball_travel_m)
@@ -70,7 +70,7 @@ class BallBeamEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         o = self.options
-        ep = self.episode = draw_episode(self.np_random, o, self.physics_step_s, self.resolution)
+        ep = self.episode = draw_episode(self.np_random, o, self.physics_dt_s, self.resolution)
         obs = self.twin.reset(ep, self.max_steps * self.ticks_per_step + 1)
         self.steps = 0
         self.sample_index = 0

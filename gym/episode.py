@@ -49,16 +49,16 @@ def _factor(rng: np.random.Generator, rel: float) -> float:
     return 1.0 + rel * float(np.clip(rng.standard_normal(), -3.0, 3.0))
 
 
-def delay_steps_range(o: EnvOptions, physics_step_s: float) -> tuple[int, int]:
+def delay_steps_range(o: EnvOptions, physics_dt_s: float) -> tuple[int, int]:
     """The whole physics steps within ``randomisation.delay_s``: (fewest, most)."""
     lo, hi = o.randomisation.delay_s
-    return int(math.ceil(lo / physics_step_s - 1e-9)), int(math.floor(hi / physics_step_s + 1e-9))
+    return int(math.ceil(lo / physics_dt_s - 1e-9)), int(math.floor(hi / physics_dt_s + 1e-9))
 
 
-def draw_episode(rng: np.random.Generator, o: EnvOptions, physics_step_s: float | None = None,
+def draw_episode(rng: np.random.Generator, o: EnvOptions, physics_dt_s: float | None = None,
                  resolution: tuple[int, int, int] | None = None) -> Episode:
     """One episode's random choices, in a fixed order from the env's generator (the delay, drawn
-    only where ``randomisation.delay_s`` is set, needs the twin's ``physics_step_s``; the
+    only where ``randomisation.delay_s`` is set, needs the twin's ``physics_dt_s``; the
     quantisation, only where ``randomisation.quantisation`` is set, the spec's ``resolution``,
     ``_chain_draws.nominal_resolution``). Each option added since draws after the earlier ones,
     so an episode of the earlier options stays the same."""
@@ -76,9 +76,9 @@ def draw_episode(rng: np.random.Generator, o: EnvOptions, physics_step_s: float 
     seed = int(rng.integers(0, 2**31 - 1))
     delay = 0
     if r.delayed:
-        lo, hi = delay_steps_range(o, physics_step_s)
+        lo, hi = delay_steps_range(o, physics_dt_s)
         if hi < lo:
-            raise ValueError(f"randomisation.delay_s={r.delay_s} holds no whole physics step of {physics_step_s} s")
+            raise ValueError(f"randomisation.delay_s={r.delay_s} holds no whole physics step of {physics_dt_s} s")
         delay = int(rng.integers(lo, hi + 1))
     if r.coulomb_spread:
         # the friction family: c+ and c- apart, uniform in 1 +- spread times the spec's levels (replacing

@@ -68,7 +68,7 @@ class BallBeamVectorEnv(VectorEnv):
         self.render_mode = None
         self.twin = B.BatchTwin(spec, dt, n, self.max_steps * self.ticks_per_step + 1, friction=o.friction,
                                 inductance=o.inductance, noise=o.noise, nthread=nthread)
-        self.physics_step_s = float(self.twin.model.opt.timestep)
+        self.physics_dt_s = self.twin.physics_dt_s
         self.resolution = B.nominal_resolution(spec)
         self.theta_limit_rad = float(spec.measured_angle_limit_rad)   # the beam's, or a lever-arm servo's
         self.travel_m = float(spec.limits.ball_travel_m)
@@ -82,7 +82,7 @@ class BallBeamVectorEnv(VectorEnv):
 
     def _reset_ids(self, ids: np.ndarray) -> None:
         o = self.options
-        eps = [draw_episode(self._rngs[i], o, self.physics_step_s, self.resolution) for i in ids]
+        eps = [draw_episode(self._rngs[i], o, self.physics_dt_s, self.resolution) for i in ids]
         self.twin.reset(ids, eps)
         self.targets[ids] = [e.target_m for e in eps]
         self.steps[ids] = 0

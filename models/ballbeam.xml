@@ -4,8 +4,9 @@
 <mujoco model="ballbeam">
   <compiler angle="radian" meshdir="assets" autolimits="true"/>
 
-  <!-- 1 ms step, implicitfast, elliptic cones: the settings that roll right (README, "Contact") -->
-  <option timestep="0.001" integrator="implicitfast" cone="elliptic" gravity="0 0 -9.81"/>
+  <!-- the spec's physics step (sampling.physics_dt_s), implicitfast, elliptic cones: the settings that roll
+       right (README, "Contact") -->
+  <option timestep="0.00025" integrator="implicitfast" cone="elliptic" gravity="0 0 -9.81"/>
 
   <default>
     <default class="ballbeam">
@@ -64,7 +65,7 @@
              asymmetric part is the motor cogging term below); solreffriction 2 physics steps and the largest
              impedance: a deadbeat stick that holds the beam at rest below breakaway -->
         <joint name="hinge" type="hinge" axis="0 1 0" armature="0.043" damping="0.9218"
-               frictionloss="1.37685" solreffriction="0.002 1"
+               frictionloss="1.37685" solreffriction="0.0005 1"
                solimpfriction="0.9999 0.9999 0.001 0.5 2"/>
         <geom name="channel" class="visual" type="mesh" mesh="channel" material="aluminium"/>
         <geom name="insert" class="visual" type="mesh" mesh="insert" material="polycarbonate"/>
@@ -107,7 +108,7 @@
     <!-- the ball's rolling resistance on the wires (ball.rolling_resistance_coefficient 0.001): a Coulomb force
          c_rr M g = 0.000320518206 N along the beam on the ball's centre, its reaction on the beam, as the tendon's frictionloss
          (a constraint: it holds the ball at rest below it); the same deadbeat solreffriction and impedance as the hinge -->
-    <spatial name="rolling_resistance" frictionloss="0.000320518206" solreffriction="0.002 1"
+    <spatial name="rolling_resistance" frictionloss="0.000320518206" solreffriction="0.0005 1"
              solimpfriction="0.9999 0.9999 0.001 0.5 2">
       <site site="rolling_anchor"/>
       <site site="ball_centre"/>

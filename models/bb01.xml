@@ -4,7 +4,8 @@
 <mujoco model="ballbeam_lever_arm">
   <compiler angle="radian" autolimits="true"/>
 
-  <!-- the thesis rig's contact settings (1 ms, implicitfast, elliptic cones), validated again for this track -->
+  <!-- the thesis rig's contact settings (implicitfast, elliptic cones), validated again for this track, at
+       the spec's physics step (sampling.physics_dt_s) -->
   <option timestep="0.001" integrator="implicitfast" cone="elliptic" gravity="0 0 -9.81"/>
 
   <default>

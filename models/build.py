@@ -26,12 +26,14 @@ from pathlib import Path
 
 import numpy as np
 
+from .build_lever import build_lever_mjcf
 from .friction import FrictionLaw
+from .mjcf import FRICTION_SOLIMP, contact_defaults, contact_face, friction_solref, physics_dt_s_for
+from .mjcf import fmt as _g, lookat as _lookat, quat_x as _quat_x, vec as _v
 from .spec import RigSpec, load_spec
 
 __all__ = ["Geometry", "geometry", "build_mjcf", "build_scene", "build_all", "write_models", "main",
-           "MODEL_FILE", "LEVER_MODEL_FILE", "SCENE_FILE", "ASSET_DIR", "HOLD_ARMATURE_KG_M2", "friction_solref",
-           "TIMESTEP_S", "DEFAULT_PHYSICS_DT_S", "contact_face", "contact_defaults"]
+           "MODEL_FILE", "LEVER_MODEL_FILE", "SCENE_FILE", "ASSET_DIR", "HOLD_ARMATURE_KG_M2"]
 
 MODEL_FILE = "ballbeam.xml"
 #: the lever-arm layout's model file (Quanser's BB01, ``--spec bb01``): no scene, no meshes
@@ -39,42 +41,10 @@ LEVER_MODEL_FILE = "bb01.xml"
 SCENE_FILE = "scene.xml"
 ASSET_DIR = "assets"
 
-#: Contact settings that roll right (README, "Contact"): measured, not derived.
-TIMESTEP_S = 0.001
-#: the physics step of the closed-loop twin and nonlinear plant unless a run asks for another (README,
-#: "Physics step"): 4 per 1 ms control period. 4.4.1's hunting has converged at 1 ms already
-#: (benchmarks/study_physics_dt.py), but the twin's linearisation as run is within 2 % of its
-#: continuous limit only from about 0.3 ms (implicitfast's damping: 4.9 % at 1 ms, 2.6 % at 0.5 ms,
-#: 1.35 % at 0.25 ms). The MJCF keeps TIMESTEP_S for rollouts, Monte Carlo and the viewer.
-DEFAULT_PHYSICS_DT_S = 2.5e-4
-CONTACT_SOLREF = (0.002, 1.0)
-CONTACT_FRICTION = 1.0
-#: impedance of the hinge's Coulomb friction constraint: MuJoCo's largest (0.9999). Below breakaway the
-#: soft constraint lets the shaft creep at (1 - d)/d x (torque/J)/b_ref (README, "Friction")
-FRICTION_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
-#: time constant of the friction constraint, in physics steps: 2 steps, the smallest MuJoCo allows
-#: (refsafe), gives the reference damping b_ref = 2/(d timeconst) = 1/h, i.e. a deadbeat stick: a
-#: shaft below breakaway is brought to rest in one step (:func:`friction_solref`)
-FRICTION_TIMECONST_STEPS = 2.0
-
-
-def friction_solref(timestep_s: float) -> tuple[float, float]:
-    """``solreffriction`` of the hinge for a physics step (time constant, damping ratio)."""
-    return (FRICTION_TIMECONST_STEPS * timestep_s, 1.0)
 #: distance of the rolling-resistance tendon's anchor from the pivot, beyond the beam's -x end (m)
 ROLLING_ANCHOR_X_M = 1.0
 #: armature used by :func:`ballbeam.models.model.hold_beam` to make the beam a prescribed body
 HOLD_ARMATURE_KG_M2 = 1.0e4
-
-
-def _g(v: float) -> str:
-    """A float in the fixed format of every number in the generated files (12 significant digits)."""
-    s = f"{float(v):.12g}"
-    return "0" if s == "-0" else s
-
-
-def _v(*vals: float) -> str:
-    return " ".join(_g(v) for v in vals)
 
 
 @dataclass(frozen=True)
@@ -193,53 +163,6 @@ def _meshes(spec: RigSpec, geo: Geometry) -> dict[str, bytes]:
 
 # --- MJCF -------------------------------------------------------------------------------------
 
-def contact_face(cls: str, side: int, phi: float, contact_y: float, contact_z: float, *, x: float,
-                 half_length: float, thickness: float, width: float) -> str:
-    """A contact face of class ``cls`` (named ``<cls>_left``/``_right``): a thin box along the beam whose
-    top face is tangent to the ball at its contact (``side contact_y``, ``contact_z``), its normal ``side phi``
-    from the vertical; centred at ``x`` along the beam. The thesis' rails and the BB01's track alike."""
-    ang = side * phi
-    nrm = (0.0, -math.sin(ang), math.cos(ang))
-    cy = side * contact_y - nrm[1] * thickness / 2
-    cz = contact_z - nrm[2] * thickness / 2
-    name = f"{cls}_left" if side > 0 else f"{cls}_right"
-    return (f'<geom name="{name}" class="{cls}" size="{_v(half_length, width / 2, thickness / 2)}" '
-            f'pos="{_v(x, cy, cz)}" quat="{_quat_x(ang)}"/>')
-
-
-def contact_defaults(cls: str) -> str:
-    """The default classes of what the ball touches (``cls``, with its ``stop`` child) and of the ball:
-    the contact settings validated for rolling (README, "Contact"), for the thesis' rails and the BB01's track."""
-    return f"""      <!-- everything the ball touches: condim 3, friction 1, solref 2 ms critically damped, no margin -->
-      <default class="{cls}">
-        <geom type="box" group="3" contype="0" conaffinity="1" condim="3" friction="{_g(CONTACT_FRICTION)} 0 0"
-              solref="{_v(*CONTACT_SOLREF)}" margin="0" gap="0" rgba="0.9 0.3 0.2 0.4"/>
-        <default class="stop">
-          <!-- rgba back to MuJoCo's default so the material's colour shows, not {cls}'s -->
-          <geom group="2" material="aluminium" rgba="0.5 0.5 0.5 1"/>
-        </default>
-      </default>
-      <default class="ball">
-        <geom type="sphere" group="2" contype="1" conaffinity="0" condim="3" friction="{_g(CONTACT_FRICTION)} 0 0"
-              solref="{_v(*CONTACT_SOLREF)}" margin="0" gap="0" material="steel"/>
-      </default>"""
-
-
-def _quat_x(angle: float) -> str:
-    return _v(math.cos(angle / 2), math.sin(angle / 2), 0.0, 0.0)
-
-
-def _lookat(pos, target, up=(0.0, 0.0, 1.0)) -> str:
-    """``xyaxes`` of a camera at ``pos`` looking at ``target``."""
-    p, tg, u = (np.asarray(a, dtype=float) for a in (pos, target, up))
-    fwd = tg - p
-    fwd /= np.linalg.norm(fwd)
-    x = np.cross(fwd, u)
-    x /= np.linalg.norm(x)
-    y = np.cross(x, fwd)
-    return _v(*x, *y)
-
-
 def build_mjcf(spec: RigSpec, *, friction: bool = True) -> tuple[str, dict[str, bytes]]:
     """The MJCF text of the rig and its mesh files.
 
@@ -261,9 +184,9 @@ def build_mjcf(spec: RigSpec, *, friction: bool = True) -> tuple[str, dict[str, 
         Mesh file name -> contents.
     """
     if spec.layout == "lever_arm":     # Quanser's BB01 layout: its own generator
-        from .build_lever import build_lever_mjcf
         return build_lever_mjcf(spec, friction=friction)
     geo = geometry(spec)
+    h = physics_dt_s_for(spec)
     m, mf, b, ball, st = spec.motor, spec.motor_friction, spec.beam, spec.ball, spec.structure
     g = spec.environment.gravity_m_s2
     rb, mb = ball.radius_m, ball.mass_kg
@@ -327,8 +250,9 @@ def build_mjcf(spec: RigSpec, *, friction: bool = True) -> tuple[str, dict[str, 
 <mujoco model="ballbeam">
   <compiler angle="radian" meshdir="assets" autolimits="true"/>
 
-  <!-- 1 ms step, implicitfast, elliptic cones: the settings that roll right (README, "Contact") -->
-  <option timestep="{_g(TIMESTEP_S)}" integrator="implicitfast" cone="elliptic" gravity="{_v(0, 0, -g)}"/>
+  <!-- the spec's physics step (sampling.physics_dt_s), implicitfast, elliptic cones: the settings that roll
+       right (README, "Contact") -->
+  <option timestep="{_g(h)}" integrator="implicitfast" cone="elliptic" gravity="{_v(0, 0, -g)}"/>
 
   <default>
     <default class="ballbeam">
@@ -375,7 +299,7 @@ def build_mjcf(spec: RigSpec, *, friction: bool = True) -> tuple[str, dict[str, 
              {'asymmetric part is the motor cogging term below); ' if friction else ''}solreffriction 2 physics steps and the largest
              impedance: a deadbeat stick that holds the beam at rest below breakaway -->
         <joint name="hinge" type="hinge" axis="0 1 0" armature="{_g(m.inertia_kg_m2)}" damping="{_g(damping)}"
-               frictionloss="{_g(frictionloss)}" solreffriction="{_v(*friction_solref(TIMESTEP_S))}"
+               frictionloss="{_g(frictionloss)}" solreffriction="{_v(*friction_solref(h))}"
                solimpfriction="{_v(*FRICTION_SOLIMP)}"/>
         <geom name="channel" class="visual" type="mesh" mesh="channel" material="aluminium"/>
         <geom name="insert" class="visual" type="mesh" mesh="insert" material="polycarbonate"/>
@@ -418,7 +342,7 @@ def build_mjcf(spec: RigSpec, *, friction: bool = True) -> tuple[str, dict[str, 
     <!-- the ball's rolling resistance on the wires (ball.rolling_resistance_coefficient{' ' + _g(c_rr) if friction else ', off'}): a Coulomb force
          c_rr M g = {_g(f_rr)} N along the beam on the ball's centre, its reaction on the beam, as the tendon's frictionloss
          (a constraint: it holds the ball at rest below it); the same deadbeat solreffriction and impedance as the hinge -->
-    <spatial name="rolling_resistance" frictionloss="{_g(f_rr)}" solreffriction="{_v(*friction_solref(TIMESTEP_S))}"
+    <spatial name="rolling_resistance" frictionloss="{_g(f_rr)}" solreffriction="{_v(*friction_solref(h))}"
              solimpfriction="{_v(*FRICTION_SOLIMP)}">
       <site site="rolling_anchor"/>
       <site site="ball_centre"/>

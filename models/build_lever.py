@@ -17,7 +17,8 @@ from __future__ import annotations
 import math
 
 from .friction import FrictionLaw
-from .build import TIMESTEP_S, _g, _lookat, _quat_x, _v, contact_defaults, contact_face
+from .mjcf import contact_defaults, contact_face, physics_dt_s_for
+from .mjcf import fmt as _g, lookat as _lookat, quat_x as _quat_x, vec as _v
 from .spec import RigSpec
 
 __all__ = ["LeverGeometry", "lever_geometry", "beam_angle_rad", "build_lever_mjcf", "servo_constants", "EQUALITY_SOLREF"]
@@ -145,8 +146,9 @@ def build_lever_mjcf(spec: RigSpec, *, friction: bool = True, inductance: bool =
 <mujoco model="ballbeam_lever_arm">
   <compiler angle="radian" autolimits="true"/>
 
-  <!-- the thesis rig's contact settings (1 ms, implicitfast, elliptic cones), validated again for this track -->
-  <option timestep="{_g(TIMESTEP_S)}" integrator="implicitfast" cone="elliptic" gravity="{_v(0, 0, -g)}"/>
+  <!-- the thesis rig's contact settings (implicitfast, elliptic cones), validated again for this track, at
+       the spec's physics step (sampling.physics_dt_s) -->
+  <option timestep="{_g(physics_dt_s_for(spec))}" integrator="implicitfast" cone="elliptic" gravity="{_v(0, 0, -g)}"/>
 
   <default>
     <default class="bb01">

@@ -1,39 +1,48 @@
-"""The rig's signal chain between the plant and the board: its constants once, two evaluators.
+"""The rig's signal chain between the plant and the board: its constants once, its arithmetic once.
 
 :class:`ChainConstants` holds every number of the chain (converter steps and top codes,
 the first-order filter coefficients, the sensor's volts per metre, the encoder's counts per
 radian, the amplifier's gain and rail, the noise levels), derived once from the spec and
-the control period. Two thin evaluators do the same arithmetic on them:
+the control period. :func:`chain_steps` writes the chain's arithmetic once, over a backend
+(:data:`SCALAR`: plain floats, one sample at a time, for the 1 kHz loop; :data:`NUMPY`: arrays,
+one element per simulation, for a batch), as four steps of the closed-loop period
+(:func:`ballbeam.control.closed_loop.period` composes them with the controller):
 
-- :class:`SignalChain` and :class:`CommandConditioner`: plain floats, one sample at a time,
-  for the 1 kHz loop (the twin's, the virtual board's, the rig's command path);
-- :class:`BatchChain`: numpy arrays, one column per simulation (Monte Carlo).
+- ``sense(x, theta, position noise, angle noise) -> (counts, analog-input volts)``: the position
+  sensor ``v = gain (c - x / L)`` (eq. 6.1, ``c`` the spec's ``electronics.sensor_centre_fraction``:
+  the thesis' divider 1/2, the BB01 0, so ``x = -L/gain v``, config_bb.m's K_BS) plus its noise,
+  its first-order low-pass and the ADC; the encoder ``round((theta - theta at start + noise)
+  counts/rad)``;
+- ``calibrate(counts, volts) -> (x, theta)``: :func:`ballbeam.models.convert.calibrate`;
+- ``condition(board volts) -> board volts``: the command limit (NaN -> 0 V) and low-pass (App. F.4.2);
+- ``actuate(board volts) -> (board output, motor volts)``: the DAC and the amplifier ``clip(b gain, rail)``.
 
-The arithmetic each does: ADC/DAC = clip to the range, round to the nearest code, clamp at
-the top code (a converter of b bits has codes -2^(b-1) .. 2^(b-1)-1); filters
-``y = a y + (1 - a) u`` with ``a`` from :func:`~ballbeam.models.convert.first_order_alpha`;
-position sensor ``v = gain (c - x / L)`` with ``c`` the spec's
-``electronics.sensor_centre_fraction`` (the thesis' divider, eq. 6.1: 1/2; the BB01: 0, so
-``x = -L/gain v``, config_bb.m's K_BS); encoder ``round(theta counts/rad)``;
-amplifier ``clip(b gain, rail)``. Calibration back to metres and radians is
-:mod:`ballbeam.models.convert` (:meth:`ChainConstants.calibrate` writes it with the
-constants hoisted).
+A converter (ADC/DAC) clips to its range, rounds to the nearest code and clamps at the top code
+(b bits: codes -2^(b-1) .. 2^(b-1)-1); a filter is ``y = a y + (1 - a) u`` with ``a`` from
+:func:`~ballbeam.models.convert.first_order_alpha`. The chain's state (the two filters, the
+encoder's zero) is a :class:`ChainState`, floats or arrays.
 
-:class:`Chain` says which elements are on; noise is pre-drawn from one seed so a run is
-reproducible bit for bit.
+Three evaluators hold a state, its steps and the noise: :class:`SignalChain` (one rig, noise
+pre-drawn from one seed so a run is reproducible bit for bit: the twin's, the virtual board's),
+:class:`CommandConditioner` (the command path alone: the rig's safety layer) and
+:class:`BatchChain` (a batch, noise drawn per period: Monte Carlo, the robustness studies).
+:class:`Chain` says which elements are on.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, replace
+from functools import partial
+from typing import Callable, NamedTuple
 
 import numpy as np
 
-from ballbeam.models.convert import first_order_alpha
+from ballbeam.models.convert import calibrate, first_order_alpha
 from ballbeam.models.spec import RigSpec
 
-__all__ = ["Chain", "IDEAL", "ChainConstants", "SignalChain", "CommandConditioner", "BatchChain"]
+__all__ = ["Chain", "IDEAL", "ChainConstants", "ChainState", "ChainSteps", "chain_steps", "SCALAR", "NUMPY",
+           "SignalChain", "CommandConditioner", "BatchChain"]
 
 
 @dataclass(frozen=True)
@@ -127,16 +136,138 @@ class ChainConstants:
             input_noise_V=nz.input_std_V if noise else 0.0)
 
     def calibrate(self, counts, ai_V):
-        """(ball position m, beam angle rad) from (encoder counts, analog-input volts): the
-        calibration of :mod:`ballbeam.models.convert`, for floats or arrays alike."""
-        return self.length_m * (self.sensor_centre - ai_V / self.sensor_gain_V), counts * self.rad_per_count
+        """(ball position m, beam angle rad) from (encoder counts, analog-input volts):
+        :func:`ballbeam.models.convert.calibrate` on these constants, for floats or arrays alike."""
+        return calibrate(self.length_m, self.sensor_gain_V, self.sensor_centre, self.rad_per_count, counts, ai_V)
 
 
-class CommandConditioner:
-    """Board command limit and first-order low-pass on the command (App. F.4.2).
+class _Scalar:
+    """The chain's primitive operations on plain floats (the 1 kHz loop)."""
+
+    floor = staticmethod(math.floor)
+
+    @staticmethod
+    def clip(v: float, limit: float) -> float:
+        return limit if v > limit else (-limit if v < -limit else v)
+
+    @staticmethod
+    def limit(v: float, limit: float) -> float:
+        """``clip``, and NaN -> 0."""
+        v = limit if v > limit else (-limit if v < -limit else v)
+        return v if v == v else 0.0
+
+    @staticmethod
+    def quantise(v: float, range_V: float, lsb_V: float, top: int) -> float:
+        """A converter: ``min(floor(clip(v) / lsb + 0.5), top) lsb``."""
+        v = range_V if v > range_V else (-range_V if v < -range_V else v)
+        code = math.floor(v / lsb_V + 0.5)
+        return (top if code > top else code) * lsb_V
+
+
+class _Numpy:
+    """The same operations on numpy arrays, one element per simulation (a batch)."""
+
+    floor = staticmethod(np.floor)
+
+    @staticmethod
+    def clip(v, limit):
+        return np.minimum(np.maximum(v, -limit), limit)
+
+    @staticmethod
+    def limit(v, limit):
+        b = np.minimum(np.maximum(v, -limit), limit)
+        np.copyto(b, 0.0, where=b != b)
+        return b
+
+    @staticmethod
+    def quantise(v, range_V, lsb_V, top):
+        out = np.maximum(v, -range_V)
+        np.minimum(out, range_V, out=out)
+        out /= lsb_V
+        out += 0.5
+        np.floor(out, out=out)
+        np.minimum(out, top, out=out)
+        out *= lsb_V
+        return out
+
+
+#: The backends of :func:`chain_steps`: plain floats, and numpy arrays over a batch.
+SCALAR = _Scalar()
+NUMPY = _Numpy()
+
+
+class ChainState:
+    """The chain's state: the sensor filter's output ``v_sen`` (V), the command filter's ``cmd`` (board V)
+    and the angle the encoder was zeroed at, ``theta_start`` (rad); floats, or arrays over a batch."""
+
+    __slots__ = ("v_sen", "cmd", "theta_start")
+
+    def __init__(self, v_sen=0.0, cmd=0.0, theta_start=0.0):
+        self.v_sen, self.cmd, self.theta_start = v_sen, cmd, theta_start
+
+
+class ChainSteps(NamedTuple):
+    """The chain's arithmetic on one backend, constants and state (:func:`chain_steps`)."""
+
+    #: (x_m, theta_rad, position_noise_V, angle_noise_rad) -> (counts, ai_V); the sensor filter advances
+    sense: Callable
+    calibrate: Callable   #: (counts, ai_V) -> (x_m, theta_rad)
+    condition: Callable   #: (board_V) -> board_V, limited and low-passed; the command filter advances
+    actuate: Callable     #: (board_V) -> (board output V after the DAC, motor V after the amplifier)
+    sensor_V: Callable    #: (x_m) -> the position sensor's volts for a ball at x_m (noise-free, unfiltered)
+
+
+def chain_steps(xp, c: ChainConstants, st: ChainState, sensor_gain_factor=1.0) -> ChainSteps:
+    """The signal chain of ``c`` on the backend ``xp`` (:data:`SCALAR` or :data:`NUMPY`), its state in ``st``.
+
+    ``sensor_gain_factor``: the plant's position sensor relative to the nominal one (a float, or one
+    per simulation); the calibration keeps the nominal gain (``c.sensor_gain_V``), and the noise is the
+    caller's (the nominal sensor's). The constants are read once, here: each step is a closure over
+    them, so the 1 kHz loop pays no attribute lookups for them. This is the one place of the chain's
+    arithmetic: a new element of the chain goes here (and its numbers into :class:`ChainConstants`),
+    and reaches the twin, the batch studies, the gym and the rig's command path alike.
+    """
+    L, centre, gain_V = c.length_m, c.sensor_centre, c.sensor_gain_V * sensor_gain_factor
+    a_sen, b_sen = c.sensor_alpha, 1.0 - c.sensor_alpha
+    adc, ai_range, ai_lsb, ai_top = c.adc, c.ai_range_V, c.ai_lsb_V, c.ai_top
+    encoder, per_rad = c.encoder, c.counts_per_rad
+    lim, a_cmd, b_cmd = c.command_limit_V, c.command_alpha, 1.0 - c.command_alpha
+    dac, ao_range, ao_lsb, ao_top = c.dac, c.ao_range_V, c.ao_lsb_V, c.ao_top
+    amp, amp_max = c.amplifier_gain, c.amplifier_max_V
+    floor, clip, limit, quantise = xp.floor, xp.clip, xp.limit, xp.quantise
+
+    def sensor_V(x_m):
+        return gain_V * (centre - x_m / L)
+
+    def sense(x_m, theta_rad, position_noise_V, angle_noise_rad):
+        vs = st.v_sen = a_sen * st.v_sen + b_sen * (sensor_V(x_m) + position_noise_V)
+        if adc:
+            vs = quantise(vs, ai_range, ai_lsb, ai_top)
+        counts = (theta_rad - st.theta_start + angle_noise_rad) * per_rad
+        if encoder:
+            counts = floor(counts + 0.5)
+        return counts, vs
+
+    def condition(board_V):
+        b = st.cmd = a_cmd * st.cmd + b_cmd * limit(board_V, lim)
+        return b
+
+    def actuate(board_V):
+        b = quantise(board_V, ao_range, ao_lsb, ao_top) if dac else board_V
+        return b, clip(b * amp, amp_max)
+
+    return ChainSteps(sense, partial(calibrate, L, c.sensor_gain_V, centre, c.rad_per_count), condition, actuate,
+                      sensor_V)
+
+
+class CommandConditioner(ChainState):
+    """Board command limit and first-order low-pass on the command (App. F.4.2): the chain's
+    ``condition`` step on floats (:func:`chain_steps`).
 
     ``__call__(board_V)`` returns the conditioned board voltage; NaN becomes 0 V.
     """
+
+    __slots__ = ("limit_V", "alpha", "_condition")
 
     def __init__(self, spec: RigSpec, dt_s: float, *, limit: bool = True, low_pass: bool = True):
         self._setup(ChainConstants.from_spec(spec, dt_s, Chain(command_limit=limit, command_filter=low_pass)))
@@ -148,25 +279,29 @@ class CommandConditioner:
         return self
 
     def _setup(self, c: ChainConstants) -> None:
+        ChainState.__init__(self)
         self.limit_V = c.command_limit_V
         self.alpha = c.command_alpha
-        self.state = 0.0
+        self._condition = chain_steps(SCALAR, c, self).condition
+
+    @property
+    def state(self) -> float:
+        """The filter's output now (board V)."""
+        return self.cmd
 
     def reset(self) -> None:
-        self.state = 0.0
+        self.cmd = 0.0
 
     def __call__(self, board_V: float) -> float:
-        lim = self.limit_V
-        b = lim if board_V > lim else (-lim if board_V < -lim else board_V)
-        if b != b:
-            b = 0.0
-        a = self.alpha
-        self.state = a * self.state + (1.0 - a) * b
-        return self.state
+        return self._condition(board_V)
 
 
-class SignalChain:
-    """Plant truth -> board readings, and board output -> motor voltage.
+class SignalChain(ChainState):
+    """Plant truth -> board readings, and board output -> motor voltage, one sample at a time
+    (:func:`chain_steps` on floats), with the noise of every sample drawn up front.
+
+    The command path's state is this chain's too: :attr:`steps` ``.condition`` is the rig's
+    command limit and low-pass (:func:`ballbeam.control.closed_loop.period` steps them all).
 
     Parameters
     ----------
@@ -189,28 +324,20 @@ class SignalChain:
         self._setup(c, n, seed)
 
     @classmethod
-    def from_constants(cls, c: ChainConstants, n: int, seed: int = 0) -> "SignalChain":
-        """The chain of ``c`` (its converters, filter, encoder and noise levels), noise for ``n`` samples."""
+    def from_constants(cls, c: ChainConstants, n: int, seed: int = 0, *,
+                       sensor_gain_factor: float = 1.0) -> "SignalChain":
+        """The chain of ``c`` (its converters, filters, encoder and noise levels), noise for ``n`` samples;
+        ``sensor_gain_factor``: the plant's position sensor relative to the nominal one (:func:`chain_steps`)."""
         self = cls.__new__(cls)
-        self._setup(c, n, seed)
+        self._setup(c, n, seed, sensor_gain_factor)
         return self
 
-    def _setup(self, c: ChainConstants, n: int, seed: int) -> None:
-        noise = bool(c.position_noise_V or c.angle_noise_rad or c.input_noise_V)
+    def _setup(self, c: ChainConstants, n: int, seed: int, sensor_gain_factor: float = 1.0) -> None:
+        ChainState.__init__(self)
         self.constants = c
-        self.L = c.length_m
-        self.gain_s = c.sensor_gain_V
-        self.centre = c.sensor_centre
-        self.amp = c.amplifier_gain
-        self.amp_max = c.amplifier_max_V
-        self.ao_lsb, self.ai_lsb = c.ao_lsb_V, c.ai_lsb_V
-        self.ao_rng, self.ai_rng = c.ao_range_V, c.ai_range_V
-        self.ao_top, self.ai_top = c.ao_top, c.ai_top
-        self.a_sen = c.sensor_alpha
-        self.counts_per_rad = c.counts_per_rad
-        self.dac, self.adc, self.encoder = c.dac, c.adc, c.encoder
+        self.steps = chain_steps(SCALAR, c, self, sensor_gain_factor)
         rng = np.random.default_rng(seed)
-        if noise:
+        if c.position_noise_V or c.angle_noise_rad or c.input_noise_V:
             self._pos_noise = (rng.standard_normal(n) * c.position_noise_V).tolist()
             self._ang_noise = (rng.standard_normal(n) * c.angle_noise_rad).tolist()
             self._in_noise = (rng.standard_normal(n) * c.input_noise_V).tolist()
@@ -218,47 +345,24 @@ class SignalChain:
             self._pos_noise = self._ang_noise = self._in_noise = [0.0] * n
         self.n = n
         self.k = 0
-        self.v_sen = 0.0
-        self.theta_start = 0.0
 
     def reset(self, x0_m: float = 0.0, theta0_rad: float = 0.0) -> None:
-        """Start: the sensor filter settled at the ball's position, the encoder at zero."""
+        """Start: the sensor filter settled at the ball's position, the command filter at 0 V, the encoder
+        at zero (where the beam is now, Sec. 6.1.2), the noise at its first sample."""
         self.k = 0
-        self.v_sen = self.gain_s * (self.centre - x0_m / self.L)
-        self.theta_start = theta0_rad   # the encoder reads zero at start (Sec. 6.1.2)
+        self.v_sen = self.steps.sensor_V(x0_m)
+        self.cmd = 0.0
+        self.theta_start = theta0_rad
 
     def sense(self, x_m: float, theta_rad: float) -> tuple[int, float]:
         """(encoder counts, analog-input volts) for the true position and angle; advances the sample."""
         k = self.k
         self.k = k + 1
-        v = self.gain_s * (self.centre - x_m / self.L) + self._pos_noise[k]
-        a = self.a_sen
-        vs = a * self.v_sen + (1.0 - a) * v
-        self.v_sen = vs
-        if self.adc:
-            r = self.ai_rng
-            vc = r if vs > r else (-r if vs < -r else vs)
-            code = math.floor(vc / self.ai_lsb + 0.5)
-            vs = (self.ai_top if code > self.ai_top else code) * self.ai_lsb
-        dth = theta_rad - self.theta_start + self._ang_noise[k]
-        if self.encoder:
-            counts = math.floor(dth * self.counts_per_rad + 0.5)
-        else:
-            counts = dth * self.counts_per_rad   # an ideal encoder: fractional counts
-        return counts, vs
+        return self.steps.sense(x_m, theta_rad, self._pos_noise[k], self._ang_noise[k])
 
     def actuate(self, board_V: float) -> tuple[float, float]:
-        """(board output after the 12-bit converter, motor voltage) for a board command."""
-        b = board_V
-        if self.dac:
-            r = self.ao_rng
-            bc = r if b > r else (-r if b < -r else b)
-            code = math.floor(bc / self.ao_lsb + 0.5)
-            b = (self.ao_top if code > self.ao_top else code) * self.ao_lsb
-        u = b * self.amp
-        m = self.amp_max
-        u = m if u > m else (-m if u < -m else u)
-        return b, u
+        """(board output after the converter, motor voltage) for a board command."""
+        return self.steps.actuate(board_V)
 
     def input_noise(self) -> float:
         """The input noise (V) of the sample :meth:`sense` read last."""
@@ -280,103 +384,43 @@ class SignalChain:
         return self._ang_noise
 
 
-class BatchChain:
-    """The signal chain of :class:`SignalChain` and :class:`CommandConditioner` on numpy arrays,
-    one element per simulation, with noise drawn sample by sample from ``rng``.
-
-    The same arithmetic as the scalar evaluators, written in place on buffers of the chain (no
-    temporaries a tick): the arrays :meth:`sense` and :meth:`actuate` return are those buffers,
-    valid until the next call.
+class BatchChain(ChainState):
+    """The signal chain of ``nsim`` simulations (:func:`chain_steps` on numpy arrays, one element per
+    simulation), with noise drawn period by period from ``rng``.
 
     Parameters
     ----------
     constants : ChainConstants
+        Its arrays (``with_resolution``) give each simulation its own converters and encoder.
     nsim : int
     rng : numpy.random.Generator
-        Draws the position noise in :meth:`sense` and the input noise in :meth:`input_noise`
-        (anything with ``standard_normal(n)``).
+        Draws the position noise in :meth:`position_noise` and the input noise in :meth:`input_noise`
+        (anything with ``standard_normal(n)``); the encoder has no noise here.
     sensor_gain_factor : float or (nsim,) array
         Each simulation's sensor gain relative to the nominal one (its calibration keeps the
         nominal); the noise is the nominal sensor's.
     """
 
     def __init__(self, constants: ChainConstants, nsim: int, rng: np.random.Generator, sensor_gain_factor=1.0):
+        ChainState.__init__(self)
         self.c = constants
-        self.nsim = n = int(nsim)
+        self.nsim = int(nsim)
         self.rng = rng
-        self.gain_V = constants.sensor_gain_V * np.asarray(sensor_gain_factor, dtype=float)
-        self._v, self._nz, self._ai, self._counts = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-        self._b, self._bo, self._u = np.empty(n), np.empty(n), np.empty(n)
+        self.steps = chain_steps(NUMPY, constants, self, np.asarray(sensor_gain_factor, dtype=float))
         self.reset()
 
-    def reset(self, x0_m: float = 0.0) -> None:
+    def reset(self, x0_m=0.0) -> None:
         """The sensor filter settled at ``x0_m``, the command filter at 0 V, the encoder at zero."""
-        c = self.c
-        self.v_sen = self.gain_V * (c.sensor_centre - x0_m / c.length_m) * np.ones(self.nsim)
-        self.state = np.zeros(self.nsim)
+        self.v_sen = self.steps.sensor_V(x0_m) * np.ones(self.nsim)
+        self.cmd = np.zeros(self.nsim)
+        self.theta_start = 0.0
 
-    def sense(self, x_m: np.ndarray, theta_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(encoder counts, analog-input volts) for the true positions and angles (the encoder
-        zeroed at theta = 0; no angle noise)."""
+    def position_noise(self) -> np.ndarray | float:
+        """The position sensor's noise at the analog input of this period (V)."""
         c = self.c
-        v = self._v
-        np.divide(x_m, c.length_m, out=v)           # gain (centre - x / L)
-        np.subtract(c.sensor_centre, v, out=v)
-        np.multiply(self.gain_V, v, out=v)
-        if c.position_noise_V:
-            v += np.multiply(self.rng.standard_normal(self.nsim), c.position_noise_V, out=self._nz)
-        a = c.sensor_alpha
-        vs = self.v_sen * a                          # a v_sen + (1 - a) v
-        vs += np.multiply(v, 1 - a, out=v)
-        self.v_sen = vs
-        if c.adc:
-            ai = self._ai
-            _quantise(vs, c.ai_range_V, c.ai_lsb_V, c.ai_top, ai)
-            vs = ai
-        counts = np.multiply(theta_rad, c.counts_per_rad, out=self._counts)
-        if c.encoder:
-            counts += 0.5
-            np.floor(counts, out=counts)
-        return counts, vs
-
-    def condition(self, board_V: np.ndarray) -> np.ndarray:
-        """The command limit and low-pass (:class:`CommandConditioner`); NaN becomes 0 V."""
-        c = self.c
-        b = self._b
-        np.maximum(board_V, -c.command_limit_V, out=b)   # clip
-        np.minimum(b, c.command_limit_V, out=b)
-        np.copyto(b, 0.0, where=b != b)
-        a = c.command_alpha
-        st = self.state * a                              # a state + (1 - a) b
-        st += np.multiply(b, 1 - a, out=b)
-        self.state = st
-        return st
-
-    def actuate(self, board_V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(board output after the converter, motor voltage) for board commands."""
-        c = self.c
-        b = board_V
-        if c.dac:
-            b = _quantise(b, c.ao_range_V, c.ao_lsb_V, c.ao_top, self._bo)
-        u = np.multiply(b, c.amplifier_gain, out=self._u)
-        np.maximum(u, -c.amplifier_max_V, out=u)
-        np.minimum(u, c.amplifier_max_V, out=u)
-        return b, u
+        return self.rng.standard_normal(self.nsim) * c.position_noise_V if c.position_noise_V else 0.0
 
     def input_noise(self) -> np.ndarray | float:
-        """The noise on the motor voltage of this sample (V)."""
+        """The noise on the motor voltage of this period (V)."""
         c = self.c
         return self.rng.standard_normal(self.nsim) * c.input_noise_V if c.input_noise_V else 0.0
-
-
-def _quantise(v, range_V, lsb_V, top, out):
-    """A converter: clip to the range, round to the nearest code, clamp at the top code, back to volts
-    (``min(floor(clip(v) / lsb + 0.5), top) lsb``), into ``out``."""
-    np.maximum(v, -range_V, out=out)
-    np.minimum(out, range_V, out=out)
-    out /= lsb_V
-    out += 0.5
-    np.floor(out, out=out)
-    np.minimum(out, top, out=out)
-    out *= lsb_V
-    return out

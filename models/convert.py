@@ -1,7 +1,10 @@
 """Pure conversions between the rig's physical quantities and its board's raw signals.
 
-Used by the twin's signal chain (:mod:`ballbeam.models.chain`, which holds the converters) and by the hardware bridge alike, so the twin sees the
-numbers the board will see. All functions are pure; their arguments carry their units.
+Used by the twin's signal chain (:mod:`ballbeam.models.chain`, which holds the converters) and by the
+hardware bridge alike, so the twin sees the numbers the board will see. All functions are pure; their
+arguments carry their units. :func:`calibrate` is the rig's calibration, the one formula: the chain's
+``calibrate`` step, :meth:`~ballbeam.models.chain.ChainConstants.calibrate` and the hardware's
+:func:`counts_to_angle_rad` and :func:`sensor_volts_to_position_m` are it.
 
 Conventions (rig-facts, Sec. 6.1, App. F):
 
@@ -19,8 +22,8 @@ from __future__ import annotations
 import math
 
 __all__ = [
-    "counts_to_angle_rad", "angle_to_counts", "sensor_volts_to_position_m", "position_to_sensor_volts",
-    "motor_to_board_V", "board_to_motor_V", "clip", "first_order_alpha",
+    "calibrate", "counts_to_angle_rad", "sensor_volts_to_position_m", "motor_to_board_V", "board_to_motor_V", "clip",
+    "first_order_alpha",
 ]
 
 
@@ -31,29 +34,27 @@ def clip(v: float, limit: float) -> float:
     return limit if v > limit else (-limit if v < -limit else v)
 
 
+def calibrate(length_m, span_V, centre, rad_per_count, counts, ai_V):
+    """(ball position m from mid-beam, beam angle rad) from (encoder counts, analog-input volts), for
+    floats or numpy arrays alike: ``x = L (c - v / span)`` (eq. 6.2 with X = x + L/2; ``span`` the
+    sensor's volts over the beam, amplifier gain times supply; ``c`` its reading at mid-beam as a
+    fraction of the span, ``electronics.sensor_centre_fraction``: 1/2 on the thesis' divider, 0 on the
+    BB01) and ``theta = counts rad_per_count`` (Table F.1: 2 pi / 400000 rad per count).
+
+    The constants come first so that ``functools.partial`` binds them once (the chain's step)."""
+    return length_m * (centre - ai_V / span_V), counts * rad_per_count
+
+
 def counts_to_angle_rad(counts: int, counts_per_rev: int, sign: int = 1) -> float:
-    """Beam angle (rad) from encoder counts (Table F.1: 2 pi / 400000 rad per count)."""
-    return sign * counts * (2.0 * math.pi / counts_per_rev)
-
-
-def angle_to_counts(angle_rad: float, counts_per_rev: int, sign: int = 1) -> int:
-    """Encoder counts for a beam angle relative to the start position (rounded to a count)."""
-    return int(math.floor(sign * angle_rad * counts_per_rev / (2.0 * math.pi) + 0.5))
-
-
-def position_to_sensor_volts(x_m: float, length_m: float, supply_V: float, gain: float = 1.0,
-                             centre: float = 0.5) -> float:
-    """Sensor voltage for a ball at ``x_m`` from mid-beam (eq. 6.1 with X = x + L/2); ``centre``: the
-    reading at mid-beam as a fraction of ``gain supply_V`` (``electronics.sensor_centre_fraction``:
-    1/2 on the thesis' divider, 0 on the BB01)."""
-    return gain * supply_V * (centre - x_m / length_m)
+    """Beam angle (rad) from encoder counts: :func:`calibrate`'s angle, the counts signed by ``sign``."""
+    return calibrate(1.0, 1.0, 0.0, 2.0 * math.pi / counts_per_rev, sign * counts, 0.0)[1]
 
 
 def sensor_volts_to_position_m(v: float, length_m: float, supply_V: float, gain: float = 1.0,
                                centre: float = 0.5) -> float:
-    """Ball position from mid-beam (m) from the sensor voltage (eq. 6.2 with X = x + L/2); ``centre``
-    as in :func:`position_to_sensor_volts`."""
-    return length_m * (centre - v / (gain * supply_V))
+    """Ball position from mid-beam (m) from the sensor voltage: :func:`calibrate`'s position, the
+    span ``gain supply_V``."""
+    return calibrate(length_m, gain * supply_V, centre, 0.0, 0, v)[0]
 
 
 def motor_to_board_V(motor_V: float, amplifier_gain: float, polarity: int = 1) -> float:

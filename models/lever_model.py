@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 
 from .build_lever import build_lever_mjcf
+from .mjcf import physics_dt_s_for
 from .spec import RigSpec
 
 __all__ = ["load_lever_model", "LeverIndices", "lever_indices", "solve_linkage", "place", "state5", "true_state",
@@ -21,11 +22,12 @@ __all__ = ["load_lever_model", "LeverIndices", "lever_indices", "solve_linkage",
 
 
 def load_lever_model(spec: RigSpec, *, friction: bool = True, inductance: bool = True,
-                     timestep_s: float | None = None) -> mujoco.MjModel:
+                     physics_dt_s: float | None = None) -> mujoco.MjModel:
+    """Compile the lever-arm model of ``spec`` at ``physics_dt_s`` (default the spec's
+    ``sampling.physics_dt_s``, the MJCF's timestep)."""
     xml, _ = build_lever_mjcf(spec, friction=friction, inductance=inductance)
     model = mujoco.MjModel.from_xml_string(xml)
-    if timestep_s is not None:
-        model.opt.timestep = float(timestep_s)
+    model.opt.timestep = physics_dt_s_for(spec, physics_dt_s)
     return model
 
 

@@ -19,7 +19,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from .build import HOLD_ARMATURE_KG_M2, MODEL_FILE, SCENE_FILE, build_mjcf, build_scene, friction_solref
+from .build import HOLD_ARMATURE_KG_M2, MODEL_FILE, SCENE_FILE, build_mjcf, build_scene
+from .mjcf import friction_solref, physics_dt_s_for
 from .spec import RigSpec, load_spec
 
 __all__ = ["load_model", "model_path", "RigIndices", "indices", "place_ball", "contact_sink_m", "rest_height_m",
@@ -35,7 +36,7 @@ def model_path(scene: bool = False) -> Path:
 
 
 def load_model(spec: RigSpec | None = None, *, scene: bool = False, friction: bool = True,
-               timestep_s: float | None = None) -> mujoco.MjModel:
+               physics_dt_s: float | None = None) -> mujoco.MjModel:
     """Compile the rig's model from a spec.
 
     Parameters
@@ -47,9 +48,10 @@ def load_model(spec: RigSpec | None = None, *, scene: bool = False, friction: bo
     friction : bool
         True: the motor's Coulomb and viscous friction of Table 6.2 (the rig as measured).
         False: no Coulomb friction and the linear model's damping b (what the linear model is).
-    timestep_s : float, optional
-        Override the physics step (default: the model's, ``build.TIMESTEP_S``); the hinge friction's
-        ``solreffriction`` follows it (2 steps).
+    physics_dt_s : float, optional
+        The physics step (s); default the spec's ``sampling.physics_dt_s``, which the MJCF's
+        ``<option timestep>`` is. The friction constraints' ``solreffriction`` (the hinge's and the
+        rolling resistance's) follow it: 2 steps.
 
     Returns
     -------
@@ -63,12 +65,13 @@ def load_model(spec: RigSpec | None = None, *, scene: bool = False, friction: bo
         model = mujoco.MjModel.from_xml_string(build_scene(spec), assets)
     else:
         model = mujoco.MjModel.from_xml_string(xml, assets)
-    if timestep_s is not None:
-        model.opt.timestep = float(timestep_s)
-        # the hinge friction's time constant is 2 physics steps (a deadbeat stick, build.friction_solref)
-        dof = int(model.jnt_dofadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "hinge")])
-        model.dof_solref[dof] = friction_solref(float(timestep_s))
-        model.tendon_solref_fri[:] = friction_solref(float(timestep_s))
+    # the step exactly (the MJCF holds it to 12 digits), and the friction's time constant, 2 physics steps
+    # (a deadbeat stick, mjcf.friction_solref), for it
+    h = physics_dt_s_for(spec, physics_dt_s)
+    model.opt.timestep = h
+    dof = int(model.jnt_dofadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "hinge")])
+    model.dof_solref[dof] = friction_solref(h)
+    model.tendon_solref_fri[:] = friction_solref(h)
     return model
 
 

@@ -147,6 +147,9 @@ class Noise:
 class Sampling:
     control_rate_Hz: float = _f("Hz")
     thesis_simulation_rate_Hz: float = _f("Hz")
+    #: the physics step of the MJCF model and of every plant, batch and env built from the spec (s),
+    #: unless a run asks for another (``--physics-dt``); a divisor of the control period
+    physics_dt_s: float = _f("s")
 
 
 @dataclass(frozen=True)

@@ -6,8 +6,11 @@ from collections import deque
 import numpy as np
 import pytest
 
-from ballbeam.models.build import DEFAULT_PHYSICS_DT_S
+from ballbeam.models.spec import load_spec
 from ballbeam.twin.batch_loop import BatchRig, DelayLine, LoopOptions, RigDraws, substeps
+
+#: the physics step of the bundled spec (sampling.physics_dt_s), every plant's default
+PHYSICS_DT_S = load_spec().sampling.physics_dt_s
 
 
 def _queues(delays):
@@ -64,7 +67,7 @@ def test_a_rig_at_the_specs_friction_is_the_compiled_model(spec):
     cp, cn = draws.coulomb_pos_N_m, draws.coulomb_neg_N_m
     np.testing.assert_allclose(loss, 0.5 * (cp + cn), rtol=1e-12)
     np.testing.assert_allclose(applied, -0.5 * (cp - cn) - law.bias_N_m, rtol=1e-12)
-    assert rig.physics_dt_s == DEFAULT_PHYSICS_DT_S and rig.nsub == round(1e-3 / DEFAULT_PHYSICS_DT_S)
+    assert rig.physics_dt_s == PHYSICS_DT_S and rig.nsub == round(1e-3 / PHYSICS_DT_S)
 
 
 def test_the_physics_step_must_divide_the_control_period():

@@ -83,6 +83,42 @@ def test_env_is_simulate_bit_for_bit(name):
     assert np.array_equal(us, run.data["command_V"][:1999])
 
 
+def test_env_with_noise_is_simulate_bit_for_bit():
+    """With the noise on, the env is `simulate` too: the same period (control.closed_loop.period's chain
+    steps), the same noise when simulate draws it for the env's number of samples (max_steps ticks + 1)
+    from the env's chain seed."""
+    from ballbeam.gym import _backend as B
+    from ballbeam.models.chain import Chain
+    from ballbeam.twin.scenario import Reference, Scenario
+    from ballbeam.twin.sim import simulate
+
+    spec = B.load_spec(None)
+    env = _make(env_step_s=0.001, duration_s=1.0)
+    obs, info = env.reset(seed=0)
+    n = env.unwrapped.max_steps * env.unwrapped.ticks_per_step + 1
+    ctrl, _ = B.make_controller("4.6", spec, 0.001, deadzone_comp=True)
+    run = simulate(spec, ctrl, Scenario(duration_s=n * 1e-3, reference=Reference("step", 0.2)), chain=Chain(),
+                   seed=env.unwrapped.episode.chain_seed)
+    assert run.data["x"].size == n
+    pol = policy_from_controller("4.6", env)
+    xs, ths, us = [obs[0]], [obs[2]], []
+    for _ in range(n - 2):
+        a = pol(obs)
+        us.append(a[0])
+        obs, _, _, _, info = env.step(a)
+        xs.append(obs[0])
+        ths.append(obs[2])
+    m = len(xs)
+    assert np.array_equal(xs, run.data["x"][:m]) and np.array_equal(ths, run.data["theta"][:m])
+    assert np.array_equal(us, run.data["command_V"][:m - 1])
+    assert info["x_true_m"] == run.data["x_true"][m - 1]
+    # the noise is in it: the same run without noise measures other positions
+    ctrl.reset()
+    quiet = simulate(spec, ctrl, Scenario(duration_s=n * 1e-3, reference=Reference("step", 0.2)),
+                     chain=Chain(noise=False))
+    assert np.count_nonzero(quiet.data["x"][:m] != run.data["x"][:m]) > m // 2
+
+
 def test_computation_delay_is_the_undelayed_env_under_the_shifted_actions():
     """A delay of q periods between a sample and its output: the plant under actions a is the
     undelayed plant under q zeros then a (the command path is time-invariant from rest, so delaying
@@ -93,7 +129,7 @@ def test_computation_delay_is_the_undelayed_env_under_the_shifted_actions():
         plain = _make(env_step_s=0.001, duration_s=0.3).unwrapped
         delayed.reset(seed=4)
         plain.reset(seed=4)
-        per_ms = round(1e-3 / delayed.physics_step_s)        # physics steps a 1 ms period
+        per_ms = round(1e-3 / delayed.physics_dt_s)        # physics steps a 1 ms period
         assert delayed.episode.delay_steps == q * per_ms and plain.episode.delay_steps == 0
         assert delayed.episode.chain_seed == plain.episode.chain_seed   # the delay is drawn last: the same noise
         td, tp = [], []
@@ -116,7 +152,7 @@ def test_delay_draws_cover_whole_physics_steps_in_the_range():
         env.reset()
         seen.add(env.episode.delay_steps)
     # whole physics steps from 0 to 5 ms
-    assert seen == set(range(round(0.005 / env.physics_step_s) + 1))
+    assert seen == set(range(round(0.005 / env.physics_dt_s) + 1))
     with pytest.raises(ValueError, match="delay_s"):
         _make(randomisation={"delay_s": (0.004, 0.002)})
     with pytest.raises(ValueError, match="delay_s"):

@@ -235,8 +235,8 @@ def test_noise_levels_draw_the_noise_family_in_single_and_vector_envs():
     for e in singles:     # the drawn scale is the chain's: its noise levels are the spec's times it
         tw, sc = e.unwrapped.twin, e.unwrapped.episode.noise_scale
         assert sc in NOISE_LEVELS
-        assert tw._cal.position_noise_V == pytest.approx(tw.constants.position_noise_V * sc, rel=1e-12)
-        assert tw._cal.input_noise_V == pytest.approx(tw.constants.input_noise_V * sc, rel=1e-12)
+        assert tw.rig.sc.constants.position_noise_V == pytest.approx(tw.constants.position_noise_V * sc, rel=1e-12)
+        assert tw.rig.sc.constants.input_noise_V == pytest.approx(tw.constants.input_noise_V * sc, rel=1e-12)
     venv.close()
     for e in singles:
         e.close()

@@ -67,7 +67,7 @@ def test_vector_equals_single_at_two_physics_steps_a_period(tmp_path):
     kw = dict(spec=str(f), duration_s=0.4, env_step_s=0.01, reference="random_step",
               randomisation={"delay_s": (0.0, 0.005), "noise": 0.2})
     venv, singles = _pair(3, **kw)
-    n = round(2e-3 / singles[0].physics_step_s)
+    n = round(2e-3 / singles[0].physics_dt_s)
     assert n >= 2 and venv.unwrapped.twin.nsub == n and singles[0].twin.substeps == n
     acts = np.random.default_rng(2).uniform(-12, 12, (30, 3, 1))
     for seed in range(20, 60, 3):   # a seed whose draws include more than a period, not a whole number of them

@@ -8,10 +8,13 @@ import pytest
 from ballbeam.control.deadzone import DeadZoneCompensator
 from ballbeam.control.presets import preset
 from ballbeam.control.runtime import make_controller
-from ballbeam.models.build import DEFAULT_PHYSICS_DT_S
+from ballbeam.models.spec import load_spec
 from ballbeam.twin.montecarlo import Perturbation, monte_carlo
 from ballbeam.twin.scenario import Reference, Scenario
 from ballbeam.twin.sim import Chain, simulate
+
+#: the physics step of the bundled spec (sampling.physics_dt_s), every plant's default
+PHYSICS_DT_S = load_spec().sampling.physics_dt_s
 
 NONE = Perturbation(0, 0, 0, 0, 0, 0)
 
@@ -24,7 +27,7 @@ def test_unperturbed_batch_equals_the_scalar_twin(spec, physics_dt_s):
     d = preset(spec, "4.4.2")
     res = monte_carlo(spec, d, nsim=3, duration_s=2.0, perturbation=NONE, noise=False, nthread=1, record_every=1,
                       keep_traces=True, physics_dt_s=physics_dt_s)
-    assert res.physics_dt_s == (physics_dt_s or DEFAULT_PHYSICS_DT_S)
+    assert res.physics_dt_s == (physics_dt_s or PHYSICS_DT_S)
     ctrl = make_controller(d, 1e-3, spec.motor_voltage_limit_V, deadzone=DeadZoneCompensator())
     run = simulate(spec, ctrl, Scenario(duration_s=2.0, reference=Reference(amplitude=0.2)), plant="twin",
                    chain=Chain(noise=False, physics_dt_s=physics_dt_s))
@@ -74,7 +77,7 @@ def test_the_command_reports_its_physics_step(capsys):
     from ballbeam.tools.cli import main
 
     args = ["montecarlo", "--nsim", "2", "--duration", "0.5", "--no-progress", "--json"]
-    assert main(args) == 0 and json.loads(capsys.readouterr().out)["physics_dt_s"] == DEFAULT_PHYSICS_DT_S
+    assert main(args) == 0 and json.loads(capsys.readouterr().out)["physics_dt_s"] == PHYSICS_DT_S
     assert main(args + ["--physics-dt", "0.0005"]) == 0
     assert json.loads(capsys.readouterr().out)["physics_dt_s"] == 0.0005
     assert main(args + ["--physics-dt", "0.0007"]) == 2

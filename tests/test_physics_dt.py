@@ -4,14 +4,17 @@ import json
 
 import pytest
 
-from ballbeam.models.build import DEFAULT_PHYSICS_DT_S
+from ballbeam.models.spec import load_spec
 from ballbeam.tools.cli import main
+
+#: the physics step of the bundled spec (sampling.physics_dt_s), every plant's default
+PHYSICS_DT_S = load_spec().sampling.physics_dt_s
 
 
 @pytest.mark.parametrize("plant", ["twin", "nonlinear"])
 def test_simulate_reports_the_physics_step(plant, tmp_path, capsys):
     assert main(["simulate", "--plant", plant, "--duration", "0.5", "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["physics_dt_s"] == DEFAULT_PHYSICS_DT_S
+    assert json.loads(capsys.readouterr().out)["physics_dt_s"] == PHYSICS_DT_S
     out = tmp_path / "o"
     assert main(["simulate", "--plant", plant, "--duration", "0.5", "--physics-dt", "0.0005", "--json",
                  "--out", str(out)]) == 0

@@ -8,13 +8,16 @@ import math
 import numpy as np
 import pytest
 
-from ballbeam.models.build import DEFAULT_PHYSICS_DT_S
+from ballbeam.models.spec import load_spec
 from ballbeam.tools.cli import main
 from ballbeam.twin.robustness.chunk import ChunkTask, run_chunk
 from ballbeam.twin.robustness.families import (FAMILIES, MAX_DELAY_STEPS, PARAMETERS, asymmetric_friction, draw_sim,
                                                nominal, sim_seed)
 from ballbeam.twin.robustness.leaderboard import leaderboard, leaderboard_markdown
 from ballbeam.twin.robustness.study import COLUMNS, write_runs_csv
+
+#: the physics step of the bundled spec (sampling.physics_dt_s), every plant's default
+PHYSICS_DT_S = load_spec().sampling.physics_dt_s
 
 DT = 1e-3
 
@@ -160,8 +163,8 @@ def test_the_command_writes_runs_leaderboard_and_plots(tmp_path, capsys):
     assert {e["controller"] for e in d["leaderboard"]["entries"]} == {"4.6", "pid"}
     md = (out / "leaderboard.md").read_text()
     assert "| noise | delay |" in md
-    assert d["physics_dt_s"] == d["leaderboard"]["physics_dt_s"] == DEFAULT_PHYSICS_DT_S   # the plants' step
-    assert f"Physics step {1e3 * DEFAULT_PHYSICS_DT_S:g} ms." in md
+    assert d["physics_dt_s"] == d["leaderboard"]["physics_dt_s"] == PHYSICS_DT_S   # the plants' step
+    assert f"Physics step {1e3 * PHYSICS_DT_S:g} ms." in md
     assert len(d["plots"]) == 4 and all((out / p.split("/")[-1]).stat().st_size > 1000 for p in d["plots"])
 
 

@@ -31,7 +31,7 @@ def test_twin_rolls_by_the_exact_equation_with_resistance(spec, deg):
     a = np.radians(deg)
     mm.place_ball(held, d, -0.3, a)
     ts, xs = [], []
-    for _ in range(1000):
+    for _ in range(int(round(1.0 / held.opt.timestep))):     # 1 s at the model's step
         mm.drive_beam(held, d, a, ix=ix)
         mujoco.mj_step(held, d)
         ts.append(d.time)

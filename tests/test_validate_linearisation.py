@@ -83,19 +83,18 @@ def test_cli(capsys, tmp_path):
 
 def test_as_run_within_two_percent_at_the_default_physics_step(spec):
     # issue 14, item 7: the twin's discrete map over one control period, as a continuous-time model
-    from ballbeam.models.build import DEFAULT_PHYSICS_DT_S
     from ballbeam.twin.validate import linearise, linearise_as_run, significant_errors
 
     lin = linearise(spec)
     run = linearise_as_run(spec)
-    assert run.physics_dt_s == DEFAULT_PHYSICS_DT_S
+    assert run.physics_dt_s == spec.sampling.physics_dt_s
     errs = np.concatenate([significant_errors(run.A, lin.A).ravel(), significant_errors(run.B, lin.B).ravel()])
     assert np.count_nonzero(np.isfinite(errs)) >= 6      # A[0,1] A[1,2] A[2,3] A[3,0] A[3,3] B[3] at least
     assert np.nanmax(errs) < 0.02                          # measured 1.35 % at 0.25 ms
     # closed form of the cause: implicitfast's implicit damping maps the motor pole -l to
     # ln(1 / (1 + h l)) / h; at 1 ms that is -99.9 for l = 105.1, 4.9 % off
     lam = -np.max(np.abs(lin.poles.real))
-    for h in (DEFAULT_PHYSICS_DT_S, 1e-3):
+    for h in (spec.sampling.physics_dt_s, 1e-3):
         r = linearise_as_run(spec, physics_dt_s=h)
         fast = r.poles.real.min()
         assert fast == pytest.approx(np.log(1.0 / (1.0 - h * lam)) / h, rel=2e-3), h

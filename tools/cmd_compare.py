@@ -20,7 +20,7 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="noise seed (same seed, same runs)")
     p.add_argument("--physics-dt", type=float, default=None, metavar="S",
                    help="physics step of the twin and the nonlinear plant (s), a divisor of the control period "
-                        "(default models.build.DEFAULT_PHYSICS_DT_S)")
+                        "(default: the spec's sampling.physics_dt_s)")
     p.add_argument("--out", metavar="DIR", help="write compare.md, compare.json and one plot per design there")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     add_spec_arg(p)

@@ -26,11 +26,9 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
     p.add_argument("--spread", type=float, default=1.0, help="scale all relative standard deviations by this")
     p.add_argument("--seed", type=int, default=0, help="seed of the parameter draws and the noise")
     p.add_argument("--threads", type=int, default=0, help="batch threads (0: all cores)")
-    from ballbeam.models.build import DEFAULT_PHYSICS_DT_S
     p.add_argument("--physics-dt", type=float, default=None, metavar="S",
                    help="physics step of the twins (s), a divisor of the control period "
-                        f"(default: the plants' step, models.build.DEFAULT_PHYSICS_DT_S = {1e3 * DEFAULT_PHYSICS_DT_S:g} ms; "
-                        "a lever-arm spec: its MJCF's 1 ms)")
+                        "(default: the spec's sampling.physics_dt_s: 0.25 ms on the thesis' rig, 1 ms on the BB01)")
     p.add_argument("--deadzone-comp", choices=["on", "off"], default=None,
                    help="compensate the motor's dead zone with the Table 6.2 lookup (Sec. 6.3) (default on; "
                         "a lever-arm spec's LQR has none, and refuses the option)")

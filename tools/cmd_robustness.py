@@ -32,11 +32,10 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
                    help="join this Ray cluster (e.g. HEAD:6379 or 'auto'); default: start a local one")
     p.add_argument("--chunk-size", type=int, default=None,
                    help="simulations per chunk (default: all of a controller and family locally, nsim/workers on Ray)")
-    from ballbeam.models.build import DEFAULT_PHYSICS_DT_S
     p.add_argument("--physics-dt", type=float, default=None, metavar="S",
                    help="physics step of the twins (s), a divisor of the control period "
-                        f"(default: the plants' step, models.build.DEFAULT_PHYSICS_DT_S = {1e3 * DEFAULT_PHYSICS_DT_S:g} ms; "
-                        "a lever-arm spec: its MJCF's 1 ms); with the delay family it must divide 1 ms")
+                        "(default: the spec's sampling.physics_dt_s: 0.25 ms on the thesis' rig, 1 ms on the BB01); "
+                        "with the delay family it must divide 1 ms")
     p.add_argument("--out", required=True, help="folder for runs.csv, leaderboard.md and the plots")
     p.add_argument("--overwrite", action="store_true", help="write into a non-empty --out (default: refuse)")
     p.add_argument("--no-plots", action="store_true", help="skip the box plots")
@@ -82,9 +81,10 @@ def run(args) -> int:
     Scenario(duration_s=args.duration, reference=Reference(amplitude=reference)).validate(spec, dt)
     h = physics_dt(args.physics_dt, dt)
     if {"delay", "all"} & set(families):
-        from ballbeam.twin.batch_loop import physics_step_s, split_delay
+        from ballbeam.models.mjcf import physics_dt_s_for
+        from ballbeam.twin.batch_loop import split_delay
         try:
-            split_delay(DELAY_STEP_S, dt, physics_step_s(h, spec))
+            split_delay(DELAY_STEP_S, dt, physics_dt_s_for(spec, h))
         except ValueError:
             raise UserError(f"--physics-dt {h:g}: the delay family draws whole milliseconds; give a physics step "
                             "that divides 1 ms") from None

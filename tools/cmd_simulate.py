@@ -31,7 +31,7 @@ def add_scenario_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--dt", type=float, default=None, help="control period (s); default 1/spec control rate (1 kHz)")
     g.add_argument("--physics-dt", type=float, default=None, metavar="S",
                    help="physics step of the twin and the nonlinear plant (s), a divisor of the control period; "
-                        "default models.build.DEFAULT_PHYSICS_DT_S, 0.25 ms (README, 'The motor's friction and the physics step'); "
+                        "default the spec's sampling.physics_dt_s, 0.25 ms on the thesis' rig (docs/physics.md); "
                         "a lever-arm spec (bb01): its MJCF's 1 ms")
     g.add_argument("--delay", type=float, default=0.0, help="computation delay (s), a multiple of the physics step")
     g.add_argument("--voltage-limit", type=float, default=None,

@@ -15,7 +15,7 @@ def add_parser(subparsers, name: str) -> argparse.ArgumentParser:
     p.add_argument("--preset", default="5.3.1", help="state-feedback preset of the closed-loop sweep (default 5.3.1)")
     p.add_argument("--physics-dt", type=float, default=None, metavar="S",
                    help="physics step of the 'as run' linearisation (s), a divisor of the control period "
-                        "(default: the twin's default, models.build.DEFAULT_PHYSICS_DT_S)")
+                        "(default: the spec's sampling.physics_dt_s)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="FILE", default=None, help="write a PNG of the errors and responses")
     return p

@@ -1,14 +1,14 @@
 """``nsim`` lever-arm twins (``layout = "lever_arm"``, Quanser's BB01) on one ``mujoco.batch.Batch``.
 
 The batched counterpart of :class:`~ballbeam.twin.lever_plant.LeverPlant`, with the interface of
-:class:`~ballbeam.twin.batch_loop.BatchRig` (``truth()``, ``step()``, ``nsim``, ``stop_x_m``,
+:class:`~ballbeam.twin.batch_rig.BatchRig` (``truth()``, ``step()``, ``nsim``, ``stop_x_m``,
 ``physics_dt_s``, ``nsub``, ``model``, ``ix``, ``batch``, ``mass_kg``), so that
 :func:`~ballbeam.twin.batch_loop.run_loop` runs it unchanged; :func:`~ballbeam.twin.batch_loop.make_rig`
 picks it by the spec's layout.
 
-- The model is :func:`~ballbeam.models.lever_model.load_lever_model` at its MJCF step (1 ms, what
-  ``simulate --spec bb01`` runs) or ``LoopOptions.physics_dt_s``.
-- The draws go in through :func:`~ballbeam.twin.batch_loop.apply_draws`, the thesis rig's mapping:
+- The model is :func:`~ballbeam.models.lever_model.load_lever_model` at the spec's physics step (the
+  BB01's 1 ms, what ``simulate --spec bb01`` runs) or ``LoopOptions.physics_dt_s``.
+- The draws go in through :func:`~ballbeam.twin.batch_rig.apply_draws`, the thesis rig's mapping:
   the ball's mass and inertia, the beam's inertia, and on the servo's shaft (``LeverIndices.hinge_dof``)
   the armature ``Jeq``, the damping ``Beq`` and both Coulomb levels.
 - Each simulation starts as ``LeverPlant.reset()``: at rest, the linkage closed at servo angle 0 and
@@ -25,19 +25,19 @@ import numpy as np
 
 from ballbeam.models import lever_model as lm
 
-from .batch_loop import LoopOptions, RigDraws, _Rig
+from .batch_rig import BatchRigBase, LoopOptions, RigDraws
 from .lever_plant import end_stop_x_m
 
 __all__ = ["LeverBatchRig"]
 
 
-class LeverBatchRig(_Rig):
-    """``nsim`` lever-arm twins of ``spec``, each with its :class:`~ballbeam.twin.batch_loop.RigDraws`."""
+class LeverBatchRig(BatchRigBase):
+    """``nsim`` lever-arm twins of ``spec``, each with its :class:`~ballbeam.twin.batch_rig.RigDraws`."""
 
     def __init__(self, spec, draws: RigDraws, control_dt_s: float, opts: LoopOptions, *, delay_substeps=None):
         if spec.layout != "lever_arm":
             raise ValueError(f"{spec.source}: LeverBatchRig needs a lever-arm spec (layout = {spec.layout!r})")
-        model = lm.load_lever_model(spec, friction=opts.friction, timestep_s=opts.physics_dt_s)
+        model = lm.load_lever_model(spec, friction=opts.friction, physics_dt_s=opts.physics_dt_s)
         ix = lm.lever_indices(model)
         sink = lm.contact_sink_m(model, ix)
         self._setup(spec, model, ix, draws, control_dt_s, opts,

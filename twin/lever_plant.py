@@ -42,18 +42,18 @@ class LeverPlant:
         The servo's friction and the armature inductance (False: the quasi-static current).
     delay_s : float
         Computation delay (a whole number of physics steps).
-    timestep_s : float, optional
-        Physics step (s), a divisor of ``dt_s``; default the MJCF's (``models.build.TIMESTEP_S``, 1 ms).
+    physics_dt_s : float, optional
+        Physics step (s), a divisor of ``dt_s``; default the spec's ``sampling.physics_dt_s`` (the BB01's 1 ms).
     """
 
     name = "twin"
     extra_names = ("alpha",)
 
     def __init__(self, spec: RigSpec, dt_s: float, *, friction: bool = True, inductance: bool = True,
-                 delay_s: float = 0.0, timestep_s: float | None = None):
+                 delay_s: float = 0.0, physics_dt_s: float | None = None):
         if spec.layout != "lever_arm":
             raise ValueError(f"{spec.source}: LeverPlant needs a lever-arm spec (layout = {spec.layout!r})")
-        self.model = m = lm.load_lever_model(spec, friction=friction, inductance=inductance, timestep_s=timestep_s)
+        self.model = m = lm.load_lever_model(spec, friction=friction, inductance=inductance, physics_dt_s=physics_dt_s)
         self.data = mujoco.MjData(m)
         h = float(m.opt.timestep)
         n = dt_s / h
@@ -61,7 +61,7 @@ class LeverPlant:
             raise ValueError(f"the control period {dt_s} s is not a whole number of physics steps of {h} s")
         self.n = int(round(n))
         self.dt_s = float(dt_s)
-        self.physics_dt_s = h      # the MJCF's 1 ms unless the run asks for another (--physics-dt)
+        self.physics_dt_s = h      # the spec's unless the run asks for another (--physics-dt)
         self.delay_steps = delay_substeps(delay_s, self.dt_s, self.n)
         self.ix = ix = lm.lever_indices(m)
         self.sink_m = lm.contact_sink_m(m, ix)

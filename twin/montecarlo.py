@@ -105,7 +105,7 @@ def monte_carlo(spec: RigSpec, design: Design | str, *, nsim: int = 1000, durati
         Threads of the batch (0: as many as cores).
     physics_dt_s : float, optional
         The physics step, a divisor of the control period (default: the plants',
-        ``models.build.DEFAULT_PHYSICS_DT_S``).
+        the spec's ``sampling.physics_dt_s``).
     keep_traces : bool
         Keep the recorded samples (``MonteCarloResult.traces``).
     progress : callable, optional

@@ -38,15 +38,14 @@ class MujocoPlant:
         inductance made 1 ns, which the dcmotor's exact current update turns into ``I = (V - Ke w)/R``).
     delay_s : float
         Computation delay (a whole number of physics steps).
-    timestep_s, physics_dt_s : float, optional
-        Physics step (the same thing; ``physics_dt_s`` is the name the chain uses), a divisor of
-        ``dt_s``; default ``models.build.DEFAULT_PHYSICS_DT_S``.
+    physics_dt_s : float, optional
+        Physics step (s), a divisor of ``dt_s``; default the spec's ``sampling.physics_dt_s``.
     """
 
     name = "twin"
 
     def __init__(self, spec: RigSpec, dt_s: float, *, friction: bool = True, inductance: bool = True,
-                 delay_s: float = 0.0, timestep_s: float | None = None, physics_dt_s: float | None = None):
+                 delay_s: float = 0.0, physics_dt_s: float | None = None):
         from ballbeam.models import model as mm
 
         self._mm = mm
@@ -54,11 +53,7 @@ class MujocoPlant:
             # the dcmotor integrates its current exactly over a step, so L -> 0 is the quasi-static
             # current of the 4-state model, not a stiff equation
             spec = spec.with_values({"motor.inductance_H": 1e-9})
-        from ballbeam.models.build import DEFAULT_PHYSICS_DT_S
-
-        if timestep_s is None:
-            timestep_s = DEFAULT_PHYSICS_DT_S if physics_dt_s is None else physics_dt_s
-        self.model = mm.load_model(spec, friction=friction, timestep_s=timestep_s)
+        self.model = mm.load_model(spec, friction=friction, physics_dt_s=physics_dt_s)
         self.data = mujoco.MjData(self.model)
         h = float(self.model.opt.timestep)
         n = dt_s / h

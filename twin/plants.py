@@ -26,8 +26,8 @@ import numpy as np
 
 from ballbeam.control.design import discretize
 from ballbeam.control.linear import PHYSICAL, ModelVariant, matrices
-from ballbeam.models.build import DEFAULT_PHYSICS_DT_S
 from ballbeam.models.friction import FrictionLaw
+from ballbeam.models.mjcf import physics_dt_s_for
 from ballbeam.models.spec import RigSpec
 
 __all__ = ["LinearPlant", "NonlinearPlant", "IvpPlant", "MotorElectrics", "damping_and_friction", "delay_substeps",
@@ -55,9 +55,9 @@ def damping_and_friction(spec: RigSpec, friction: bool) -> tuple[float, float, f
     return law.viscous_N_m_s_per_rad, law.coulomb_positive_N_m, law.coulomb_negative_N_m
 
 
-def physics_substeps(dt_s: float, physics_dt_s: float | None) -> int:
+def physics_substeps(dt_s: float, physics_dt_s: float) -> int:
     """Physics steps per control period (ValueError unless ``physics_dt_s`` divides ``dt_s``)."""
-    h = DEFAULT_PHYSICS_DT_S if physics_dt_s is None else float(physics_dt_s)
+    h = float(physics_dt_s)
     if not h > 0:
         raise ValueError(f"the physics step must be positive, got {h}")
     n = dt_s / h
@@ -167,7 +167,7 @@ class NonlinearPlant:
     def __init__(self, spec: RigSpec, dt_s: float, *, substeps: int | None = None, friction: bool = True,
                  inductance: bool = True, delay_s: float = 0.0, physics_dt_s: float | None = None):
         self.dt_s = float(dt_s)
-        self.n = int(substeps) if substeps is not None else physics_substeps(self.dt_s, physics_dt_s)
+        self.n = int(substeps) if substeps is not None else physics_substeps(self.dt_s, physics_dt_s_for(spec, physics_dt_s))
         self.h = self.dt_s / self.n
         self.physics_dt_s = self.h
         self.delay_steps = delay_substeps(delay_s, self.dt_s, self.n)

@@ -71,7 +71,7 @@ def make_plant(kind: str, spec: RigSpec, dt_s: float, chain: Chain, **kwargs):
             raise ScenarioError(f"{spec.source}: the lever-arm layout has the MuJoCo twin only (plant twin), not {kind!r}")
         from .lever_plant import LeverPlant
         return LeverPlant(spec, dt_s, friction=chain.friction, inductance=chain.inductance,
-                          delay_s=chain.delay_s, timestep_s=chain.physics_dt_s, **kwargs)
+                          delay_s=chain.delay_s, physics_dt_s=chain.physics_dt_s, **kwargs)
     if kind == "linear":
         from .plants import LinearPlant
         return LinearPlant(spec, dt_s, delay_s=chain.delay_s)

@@ -226,16 +226,16 @@ def linearise_as_run(spec: RigSpec | None = None, *, physics_dt_s: float | None 
     ``inductance=False``): the 4-state model's own assumption, which :func:`linearise` makes by
     residualising the current, so that what differs from ``A_mujoco`` is the discretisation alone.
     """
-    from ballbeam.models.build import DEFAULT_PHYSICS_DT_S
+    from ballbeam.models.mjcf import physics_dt_s_for
 
     spec = load_spec() if spec is None else spec
-    h = DEFAULT_PHYSICS_DT_S if physics_dt_s is None else float(physics_dt_s)
+    h = physics_dt_s_for(spec, physics_dt_s)
     T = 1.0 / spec.sampling.control_rate_Hz if dt_s is None else float(dt_s)
     n = int(round(T / h))
     if n < 1 or abs(n * h - T) > 1e-12:
         raise ValueError(f"the physics step {h} s does not divide the control period {T} s")
     sp = spec if inductance else spec.with_values({"motor.inductance_H": 1e-9})
-    model = mm.load_model(sp, friction=False, timestep_s=h)
+    model = mm.load_model(sp, friction=False, physics_dt_s=h)
     ix = mm.indices(model)
     data = mujoco.MjData(model)
     sink = mm.contact_sink_m(model)

@@ -39,7 +39,8 @@ import numpy as np
 
 from ballbeam.control.metrics import run_metrics
 from ballbeam.models.chain import BatchChain, Chain, ChainConstants
-from ballbeam.twin.batch_loop import LoopOptions, RigDraws, make_rig, physics_step_s, run_loop, scalar_bank, split_delay
+from ballbeam.models.mjcf import physics_dt_s_for
+from ballbeam.twin.batch_loop import LoopOptions, RigDraws, make_rig, run_loop, scalar_bank, split_delay
 from ballbeam.twin.montecarlo import Perturbation
 
 from .families import PARAMETERS, draw_sim
@@ -69,7 +70,7 @@ class ChunkTask:
     perturbation: Perturbation = Perturbation()
     nthread: int = 1
     record_every: int = 10
-    #: the physics step (s), a divisor of the control period; None: models.build.DEFAULT_PHYSICS_DT_S
+    #: the physics step (s), a divisor of the control period; None: the spec's ``sampling.physics_dt_s``
     physics_dt_s: float | None = None
     #: fault injection for the retry test: the first chunk to find no file here makes it and kills
     #: its own process (only ever set by tests through BALLBEAM_ROBUSTNESS_KILL_MARKER)
@@ -156,7 +157,7 @@ def run_chunk(task: ChunkTask, progress=None, controls_out: list | None = None) 
     col = {k: _column(draws, k) for k in PARAMETERS}
     opts = LoopOptions(duration_s=task.duration_s, reference_m=task.reference_m, physics_dt_s=task.physics_dt_s,
                        record_every=task.record_every, nthread=task.nthread, progress_calls=20)
-    periods, held = split_delay(col["delay_s"], dt, physics_step_s(task.physics_dt_s, spec))
+    periods, held = split_delay(col["delay_s"], dt, physics_dt_s_for(spec, task.physics_dt_s))
     rig = make_rig(spec, RigDraws(ball_mass=col["ball_mass_factor"], beam_inertia=col["beam_inertia_factor"],
                                   motor_inertia=col["motor_inertia_factor"], damping=col["damping_factor"],
                                   coulomb_pos_N_m=col["coulomb_pos_N_m"], coulomb_neg_N_m=col["coulomb_neg_N_m"]),

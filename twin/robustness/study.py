@@ -57,7 +57,7 @@ class StudyOptions:
     workers: int = 1
     address: str | None = None
     chunk_size: int | None = None
-    #: the physics step (s), a divisor of the control period; None: models.build.DEFAULT_PHYSICS_DT_S
+    #: the physics step (s), a divisor of the control period; None: the spec's ``sampling.physics_dt_s``
     physics_dt_s: float | None = None
     perturbation: Perturbation = field(default_factory=Perturbation)
 
@@ -105,9 +105,9 @@ def run_study(spec, opts: StudyOptions, progress=None) -> StudyResult:
     corder = {c: i for i, c in enumerate(opts.controllers)}
     forder = {f: i for i, f in enumerate(opts.families)}
     rows.sort(key=lambda r: (corder[r["controller"]], forder[r["family"]], r["sim"]))
-    from ballbeam.twin.batch_loop import physics_step_s
+    from ballbeam.models.mjcf import physics_dt_s_for
     return StudyResult(rows=rows, wall_time_s=time.perf_counter() - t0, engine=opts.engine, chunk_size=opts.chunk(),
-                       ntasks=len(tasks), timing=timing, physics_dt_s=physics_step_s(opts.physics_dt_s, spec))
+                       ntasks=len(tasks), timing=timing, physics_dt_s=physics_dt_s_for(spec, opts.physics_dt_s))
 
 
 def _fmt(v) -> str:
