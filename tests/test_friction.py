@@ -66,8 +66,9 @@ def test_twin_holds_the_static_band_and_slides_beyond(spec, side):
         if moves:
             assert side * w > 1e-3, (side, frac, w)
         else:
-            # the soft constraint's creep, (1 - d) h tau/J = 1e-4 x 1 ms x 22 rad/s^2 = 2.2 urad/s (README)
-            assert abs(w) < 4e-6 and abs(d.qpos[ix.hinge_qpos]) < 2e-6, (side, frac, w)
+            # the soft constraint's creep, (1 - d) h tau/J = 1e-4 x 0.25 ms x 22 rad/s^2 = 0.55 urad/s (README;
+            # measured 0.54 urad/s, 0.07 urad after 0.125 s)
+            assert abs(w) < 1e-6 and abs(d.qpos[ix.hinge_qpos]) < 2e-7, (side, frac, w)
 
 
 def test_no_creep_at_rest(spec):

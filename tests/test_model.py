@@ -204,7 +204,8 @@ def test_driven_beam_tracks_the_exact_rolling_equation(spec, held):
     sol = solve_ivp(rhs, (0, ts[-1]), [x0, v0], t_eval=ts, rtol=1e-10, atol=1e-12, max_step=1e-3)
     err = xs - sol.y[0]
     assert np.ptp(xs) > 0.05
-    # measured 0.17 mm RMS over 3 s (the soft contacts shorten the rolling radius by ~1 um)
+    # measured 0.30 mm RMS over 3 s at the 0.25 ms step, 0.17 mm at 1 ms (the soft contacts shorten the
+    # rolling radius by ~1 um)
     assert np.sqrt(np.mean(err ** 2)) < 0.5e-3
 
 
@@ -219,7 +220,7 @@ def _motor_only(model):
 @pytest.mark.parametrize("step_s, tol", [(1e-4, 0.005), (1e-3, 0.03)])
 def test_actuator_against_the_motor_equations(spec, model_nf, step_s, tol):
     # independent solution (closed form, exact for a held voltage) of L dI/dt + R I = V - Ke w, J_bm w' = Kt I - b w (thesis eq. 3.11-3.13).
-    # At the model's 1 ms step the 0.34 ms electrical mode is integrated exactly over each step but
+    # At a 1 ms step the 0.34 ms electrical mode is integrated exactly over each step but
     # with the speed of the step's start, so the speed leads by up to ~2 % of its range; at 0.1 ms, 0.35 %.
     m = _motor_only(model_nf)
     m.opt.timestep = step_s
@@ -290,8 +291,9 @@ def test_friction_on_reproduces_the_table_6_2_fit(spec):
         drive = kt / r * v
         w_ss = (max(0.0, drive - mf.coulomb_positive_N_m) + min(0.0, drive + mf.coulomb_negative_N_m)) / bt
         if w_ss == 0.0:
-            # a deadbeat stick: below breakaway the soft constraint creeps at (1 - d) h tau/J, 1.6 urad/s at 1 V
-            assert abs(d.qvel[ix.hinge_dof]) < 4e-6, v
+            # a deadbeat stick: below breakaway the soft constraint creeps at (1 - d) h tau/J: at the 0.25 ms
+            # step 0.40 urad/s at 1 V, 0.54 at 1.34 V (measured; 1.6 urad/s at 1 V at 1 ms)
+            assert abs(d.qvel[ix.hinge_dof]) < 1e-6, v
         else:
             assert d.qvel[ix.hinge_dof] == pytest.approx(w_ss, rel=1e-3), v
 
