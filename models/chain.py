@@ -39,6 +39,7 @@ from typing import Callable, NamedTuple
 import numpy as np
 
 from ballbeam.models.convert import calibrate, first_order_alpha
+from ballbeam.models.convert import clip as clip_nan_to_zero
 from ballbeam.models.spec import RigSpec
 
 __all__ = ["Chain", "IDEAL", "ChainConstants", "ChainState", "ChainSteps", "chain_steps", "SCALAR", "NUMPY",
@@ -150,11 +151,8 @@ class _Scalar:
     def clip(v: float, limit: float) -> float:
         return limit if v > limit else (-limit if v < -limit else v)
 
-    @staticmethod
-    def limit(v: float, limit: float) -> float:
-        """``clip``, and NaN -> 0."""
-        v = limit if v > limit else (-limit if v < -limit else v)
-        return v if v == v else 0.0
+    #: ``clip``, and NaN -> 0: :func:`ballbeam.models.convert.clip`, the hardware bridge's
+    limit = staticmethod(clip_nan_to_zero)
 
     @staticmethod
     def quantise(v: float, range_V: float, lsb_V: float, top: int) -> float:
