@@ -31,8 +31,8 @@ def add_scenario_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--dt", type=float, default=None, help="control period (s); default 1/spec control rate (1 kHz)")
     g.add_argument("--physics-dt", type=float, default=None, metavar="S",
                    help="physics step of the twin and the nonlinear plant (s), a divisor of the control period; "
-                        "default the spec's sampling.physics_dt_s, 0.25 ms on the thesis' rig (docs/physics.md); "
-                        "a lever-arm spec (bb01): its MJCF's 1 ms")
+                        "default the spec's sampling.physics_dt_s: 0.25 ms on the thesis' rig, 1 ms on the BB01 "
+                        "(docs/physics.md)")
     g.add_argument("--delay", type=float, default=0.0, help="computation delay (s), a multiple of the physics step")
     g.add_argument("--voltage-limit", type=float, default=None,
                    help="controller's voltage limit (V); default the motor's 24 V (thesis simulations: 4.5)")

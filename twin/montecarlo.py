@@ -10,7 +10,7 @@ calibration keep the nominal values, as on a rig whose numbers are not known exa
 
 The loop is :func:`ballbeam.twin.batch_loop.run_loop` (the one batched closed loop) on the rig of
 the spec's layout (:func:`~ballbeam.twin.batch_loop.make_rig`: the thesis' beam, or the lever-arm
-BB01 whose motor terms are the servo's), at the layout's default physics step unless
+BB01 whose motor terms are the servo's), at the spec's physics step (``sampling.physics_dt_s``) unless
 ``physics_dt_s`` says otherwise. A controller that is no linear design (the lever-arm LQR) runs
 as one scalar runtime controller per simulation (:func:`~ballbeam.twin.batch_loop.scalar_bank`). Metrics are computed per
 simulation on the true ball position sampled every ``record_every`` control periods.
