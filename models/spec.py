@@ -172,6 +172,11 @@ _RATE_WHY = "1 Hz to 100 kHz: the rig runs at 1 kHz; a Python step does not fit 
 class Sampling:
     control_rate_Hz: float = _f("Hz", lo=1.0, hi=1e5, why=_RATE_WHY)
     thesis_simulation_rate_Hz: float = _f("Hz", lo=1.0, hi=1e5, why=_RATE_WHY)
+    #: the physics step of the MJCF model and of every plant, batch and env built from the spec (s),
+    #: unless a run asks for another (``--physics-dt``); a divisor of the control period
+    physics_dt_s: float = _f("s", lo=1e-6, hi=0.01, why="MuJoCo's step for a bench rig: the motor's 105/s pole and "
+                                                        "the contacts need well under 10 ms; below 1 us a second "
+                                                        "is a million steps")
 
 
 @dataclass(frozen=True)
