@@ -1,9 +1,10 @@
-"""The package layers, read from the source: imports only go down, no cycle.
+"""The package layers, read from the source: imports only go down, no cycle between packages or files.
 
 models < control < hardware < twin < gym < tools. Every module of every package is parsed (its
 AST, so imports inside functions count as much as those at the top), every import of a
 ``ballbeam.*`` package, absolute or relative, is resolved to its package, and an import
-of a package above the importer's fails the test.
+of a package above the importer's fails the test. The same imports resolved to modules must
+form no cycle either: a helper two files share lives in a module below both.
 """
 
 from __future__ import annotations
@@ -103,3 +104,103 @@ def test_the_checker_sees_function_level_and_relative_imports(tmp_path):
     f.write_text("def f():\n    from ..twin import sim\n    import ballbeam.tools.cli\n    from . import board\n")
     got = {q for q, _ in imported_packages("hardware", root, f)}
     assert got == {"twin", "tools", "hardware"}
+
+
+def _modules() -> dict[str, Path]:
+    """Every ``ballbeam.*`` module's dotted name -> its file."""
+    out = {}
+    for pkg, root in _packages().items():
+        for f in sorted(root.rglob("*.py")):
+            out[".".join(_module_parts(pkg, root, f))] = f
+    return out
+
+
+def imported_modules(pkg: str, root: Path, f: Path, known: set[str]) -> set[str]:
+    """Every ``ballbeam`` module one module imports (``from . import m`` and ``from .m import name`` both
+    name module ``m``; a name that is not a module names the module it is taken from)."""
+    tree = ast.parse(f.read_text(), filename=str(f))
+    here = _module_parts(pkg, root, f)
+    is_pkg = f.name == "__init__.py"
+    out = set()
+    for node in ast.walk(tree):
+        cands: list[str] = []
+        if isinstance(node, ast.Import):
+            cands = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = here if is_pkg else here[:-1]
+                base = base[: len(base) - (node.level - 1)]
+                mod = ".".join(base + (node.module.split(".") if node.module else []))
+            else:
+                mod = node.module or ""
+            cands = [f"{mod}.{a.name}" if f"{mod}.{a.name}" in known else mod for a in node.names]
+        for c in cands:
+            while c and c not in known:          # a name inside a module: the module
+                c = c.rpartition(".")[0]
+            if c:
+                out.add(c)
+    return out
+
+
+def module_cycles(modules: dict[str, Path] | None = None) -> list[list[str]]:
+    """The import cycles between modules (strongly connected components of more than one module),
+    leaving out a package's ``__init__`` (importing a package runs it, and it may re-export its modules)."""
+    modules = modules if modules is not None else _modules()
+    known = set(modules)
+    pkgs = _packages()
+    g: dict[str, set[str]] = {}
+    for name, f in modules.items():
+        if f.name == "__init__.py":
+            continue
+        pkg = name.split(".")[1]
+        deps = imported_modules(pkg, pkgs.get(pkg, f.parent), f, known) if pkg in pkgs else set()
+        g[name] = {d for d in deps if d != name and modules[d].name != "__init__.py"}
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    comps: list[list[str]] = []
+
+    def strong(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in g.get(v, ()):
+            if w not in index:
+                strong(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                comps.append(sorted(comp))
+
+    for v in sorted(g):
+        if v not in index:
+            strong(v)
+    return comps
+
+
+def test_no_cycle_between_files():
+    cycles = module_cycles()
+    assert not cycles, "import cycles between files:\n" + "\n".join(" <-> ".join(c) for c in cycles)
+
+
+def test_the_file_checker_finds_a_cycle_hidden_in_a_function(tmp_path, monkeypatch):
+    root = tmp_path / "models"
+    root.mkdir()
+    (root / "a.py").write_text("from .b import helper\n")
+    (root / "b.py").write_text("def helper():\n    from . import a\n")
+    (root / "c.py").write_text("from .a import helper\n")
+    mods = {"ballbeam.models.a": root / "a.py", "ballbeam.models.b": root / "b.py", "ballbeam.models.c": root / "c.py"}
+    import sys
+    mod = sys.modules[__name__]
+    monkeypatch.setattr(mod, "_packages", lambda: {"models": root})
+    assert module_cycles(mods) == [["ballbeam.models.a", "ballbeam.models.b"]]

@@ -40,6 +40,7 @@ import numpy as np
 from scipy import optimize
 
 from .blocks import _expm_small
+from .checks import ball_warnings
 from .data import IdentificationError, fit_percent
 
 __all__ = ["BallOptions", "BallResult", "identify_ball", "ball_predictions", "HORIZONS"]
@@ -487,8 +488,9 @@ def _assemble(t, x, alpha, dt, n_est, n_val, fits, g, options, checks: bool = Tr
     }
     res = BallResult(params, se, sel["pred"], base, n_est, n_val, dt, details)
     if checks:
-        from .checks import ball_warnings
-        res.warnings.extend(ball_warnings(res, t, x, alpha, g, options))
+        def refit(ts, xs, alphas, opts):
+            return identify_ball(ts, xs, alphas, g=g, options=opts, checks=False)
+        res.warnings.extend(ball_warnings(res, t, x, alpha, g, options, refit))
     return res
 
 

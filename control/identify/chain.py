@@ -12,6 +12,8 @@ from scipy import signal
 from ballbeam.models.chain import ChainConstants
 from ballbeam.models.convert import first_order_alpha
 
+from .errors import IdentificationError
+
 __all__ = ["LoopChain"]
 
 
@@ -56,7 +58,6 @@ class LoopChain:
         (``chain_applies = false``: ``ballbeam import-log`` of another rig's log) has none, and
         "spec" on it is refused (ValueError): this project's filters and calibrations were not
         between that rig's plant and its log."""
-        from .data import IdentificationError
         if mode not in ("auto", "spec", "none"):
             raise ValueError(f"unknown chain mode {mode!r}: auto, spec or none")
         foreign = meta.get("chain_applies") is False or meta.get("source") == "imported"

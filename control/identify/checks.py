@@ -132,13 +132,13 @@ def log_warnings(dt_s: float, n: int, spec, method: str) -> list[str]:
     return out
 
 
-def _segment_spread(res, t, x, alpha, g, options) -> str | None:
-    """Fit the ball gain on thirds of the estimation part; a spread over SPREAD_FACTOR times what the standard
-    error allows says the errors are not credible."""
+def _segment_spread(res, t, x, alpha, options, refit) -> str | None:
+    """Fit the ball gain on thirds of the estimation part (``refit(t, x, alpha, options)``, the ball row's own
+    fit without its checks); a spread over SPREAD_FACTOR times what the standard error allows says the errors
+    are not credible."""
     from dataclasses import replace
 
-    from .ball import identify_ball
-    from .data import IdentificationError
+    from .errors import IdentificationError
     n = res.n_estimation
     if n < 3 * MIN_FIT_SAMPLES:
         return None
@@ -147,7 +147,7 @@ def _segment_spread(res, t, x, alpha, g, options) -> str | None:
     for i in range(3):
         sl = slice(i * n // 3, (i + 1) * n // 3)
         try:
-            r = identify_ball(t[sl], x[sl], alpha[sl], g=g, options=opts, checks=False)
+            r = refit(t[sl], x[sl], alpha[sl], opts)
         except IdentificationError:
             return None
         ks.append(r.ball_gain)
@@ -192,7 +192,7 @@ def _stiction(res, t, x, alpha) -> str | None:
             f"fail where the ball sticks")
 
 
-def ball_warnings(res, t, x, alpha, g, options) -> list[str]:
+def ball_warnings(res, t, x, alpha, g, options, refit) -> list[str]:
     out = []
     p, se = res.parameters, res.stderr
     k = p["ball_gain_m_s2_per_rad"]
@@ -246,7 +246,7 @@ def ball_warnings(res, t, x, alpha, g, options) -> list[str]:
     if abs(p.get("angle_offset_rad", 0.0)) > math.radians(5):
         out.append(f"the angle offset {math.degrees(p['angle_offset_rad']):.3g} deg is over 5 deg: the angle is not "
                    f"zero at level, or not the beam's")
-    msg = _segment_spread(res, t, x, alpha, g, options)
+    msg = _segment_spread(res, t, x, alpha, options, refit)
     if msg:
         out.append(msg)
     msg = _stiction(res, t, x, alpha)

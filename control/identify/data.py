@@ -9,6 +9,7 @@ import numpy as np
 from scipy import signal
 
 from .chain import LoopChain
+from .errors import IdentificationError
 
 __all__ = ["STATES", "MIN_SAMPLES", "GREY_PARAMETERS", "SPEC_GREY_PARAMETERS", "IdentificationError", "IdData", "prepare_data", "fit_percent", "fit_ceiling_percent", "coherence", "coherence_segment", "ball_direction", "MIN_AVERAGES"]
 
@@ -26,10 +27,6 @@ GREY_PARAMETERS = ("rolling_factor", "J_bm_kg_m2", "damping_N_m_s_per_rad", "K_o
 
 #: the grey box's parameters of the thesis' 4-state structure (those with a spec field)
 SPEC_GREY_PARAMETERS = GREY_PARAMETERS[:4]
-
-
-class IdentificationError(ValueError):
-    """Data or a request that identification cannot use; the message says why."""
 
 
 # --------------------------------------------------------------------------------------
