@@ -17,8 +17,11 @@ import atexit
 import dataclasses
 import math
 
+from ballbeam.hardware.levelling import LEVEL_POLE_RAD_S, levelling_gain_V_per_rad, levelling_offset_V  # noqa: F401
+
 from ._twin import RateFilter
 
+#: the levelling law lives in the hardware layer (:mod:`ballbeam.hardware.levelling`), shared with ``rig run``
 __all__ = ["RigLink", "levelling_gain_V_per_rad", "levelling_offset_V"]
 
 
@@ -222,28 +225,3 @@ class RigLink:
         """The plant's true (x, theta) on a virtual board, else None (read on the board thread)."""
         p = getattr(self.board, "plant", None)
         return None if p is None else p.observe()
-
-
-def levelling_gain_V_per_rad(spec) -> float:
-    """The gain that holds the beam level between rig episodes: the PID cascade's inner
-    beam-angle P loop (``control.runtime.design_cascade``, its slow pole at 10 rad/s); on a lever-arm
-    spec the same pole on the servo row of its model (``control.lever_arm.physical_model``)."""
-    from ballbeam.control.runtime import angle_loop_gain, design_cascade
-    if spec.layout == "lever_arm":
-        from ballbeam.control.lever_arm import physical_model
-        lm = physical_model(spec)
-        return float(angle_loop_gain(lm.A[3, 3], lm.B[3, 0], LEVEL_POLE_RAD_S))
-    return float(design_cascade(spec, inner_pole_rad_s=LEVEL_POLE_RAD_S).kp_inner)
-
-
-def levelling_offset_V(spec) -> float:
-    """The motor voltage that holds the level beam with nothing moving: 0 on the thesis' balanced beam,
-    gravity's torque through the lever on a lever-arm rig (``control.lever_arm.hold_voltage_V``)."""
-    if spec.layout == "lever_arm":
-        from ballbeam.control.lever_arm import hold_voltage_V
-        return float(hold_voltage_V(spec))
-    return 0.0
-
-
-#: the levelling loop's slow pole (rad/s): the cascade's inner loop's default
-LEVEL_POLE_RAD_S = 10.0

@@ -6,11 +6,14 @@ soft start, stop limits) and every inner period is paced by the loop's clock (on
 board, by default, as fast as it goes; ``realtime=True`` paces it too).
 
 - ``reset`` opens the board (a virtual board anew each episode, with its ball at the
-  episode's start), zeroes the encoder with the beam level, then holds the beam level with
-  the PID cascade's beam-angle loop through the safety layer's soft start (``ramp_s``), and
-  waits for the ball to settle (its mean sensed position over ``settle_hold_s`` windows moving
-  slower than ``settle_speed_m_s``). On a real rig it first asks the user to place the ball
-  (``place_ball(x0_m)``, by default a prompt on the terminal).
+  episode's start), zeroes the encoder (the beam level; a BB01 at rest, as Quanser's code
+  does), then holds the beam level through the safety layer's soft start (``ramp_s``) with
+  the levelling law that ``rig run`` uses (:class:`ballbeam.hardware.levelling.Leveller`: the
+  setpoint moving to level at a limited rate, the PID cascade's beam-angle gain, the hold's
+  voltage), and waits for the ball to settle (its mean sensed position over ``settle_hold_s``
+  windows moving slower than ``settle_speed_m_s``). On a real rig it first asks the user to
+  place the ball (``place_ball(x0_m)``, by default a prompt on the terminal), with the ball
+  limit off until then (the ball is not on the beam: every other limit holds).
 - ``step`` holds the action for ``env_step_s``, period by period: write through the safety
   layer, wait for the tick, read, calibrate, check. A safety stop terminates the episode
   (``info["stop"]`` is the loop's stop reason) and leaves 0 V on the motor.
@@ -19,7 +22,10 @@ board, by default, as fast as it goes; ``realtime=True`` paces it too).
 The policy must answer within the loop's deadline (``deadline_s``, 20 ms) on a paced board,
 after ``reset`` too: the motor holds the last output meanwhile, and a late sample stops the
 run (on a real board the watchdog zeroes the output after ``watchdog_timeout_s`` anyway).
-While the user places the ball the motor is at 0 V with the watchdog off.
+While the user places the ball on the thesis' rig the motor is at 0 V with the watchdog off (its
+balanced beam stays where it is); on a lever-arm rig (a BB01), whose beam falls back to rest at 0 V,
+the beam is held level meanwhile, the watchdog reloaded every period, and ``place_ball`` runs on a
+thread of its own (:func:`ballbeam.hardware.levelling.holds_while_placing`).
 
 Stopping is the bridge's one way (:mod:`ballbeam.gym._rig`, :class:`ballbeam.hardware.stopping.Supervisor`):
 every board call runs on the supervisor's board thread; every stop signal (SIGINT, SIGTERM, SIGHUP,
@@ -39,6 +45,8 @@ from . import _backend as B
 from .episode import draw_episode, reference_at, reward, termination_cost
 from .options import EnvOptions, options_from_kwargs
 from .spaces import action_space, action_volts, observation_space
+from ballbeam.hardware.levelling import (LevelOptions, Leveller, Placing, ask_on_terminal, hold_until_level,
+                                         hold_while_placing, holds_while_placing)
 from ballbeam.hardware.loop_types import LoopOptions
 
 try:
@@ -83,8 +91,9 @@ class RigOptions:
     loop: LoopOptions | None = None
 
 
-def _prompt_place_ball(x0_m: float) -> None:
-    input(f"place the ball at {x0_m * 100:+.1f} cm from the pivot (beam level) and press Enter ")
+def _prompt_place_ball(x0_m: float) -> bool:
+    """The default ``place_ball``: a prompt on the terminal; False on end of file (the person gave up)."""
+    return ask_on_terminal(f"place the ball at {x0_m * 100:+.1f} cm from the centre (beam level) and press Enter ")
 
 
 class BallBeamRigEnv(gym.Env):
@@ -143,8 +152,8 @@ class BallBeamRigEnv(gym.Env):
         self.place_ball = place_ball if place_ball is not None else _prompt_place_ball
         meta = {**dict(ro.loop.meta or {}), "gym": {"env": "ballbeam/BallBeamRig-v0"}}
         self.link = B.RigLink(spec, dt, board=ro.board, card_id=ro.card_id, options=replace(ro.loop, meta=meta))
-        self.k_level = B.levelling_gain_V_per_rad(spec)
-        self.u_level = B.levelling_offset_V(spec)
+        self.leveller = Leveller(spec, dt, LevelOptions(tolerance_rad=ro.level_tolerance_rad, hold_s=ro.settle_hold_s))
+        self.hold_while_placing = ro.board != "virtual" and holds_while_placing(spec)
         self._renderer = None
         self.steps = 0
         self.sample_index = 0
@@ -155,38 +164,50 @@ class BallBeamRigEnv(gym.Env):
 
     # --- reset: open, level, settle ---------------------------------------------------------
     def _hold_level(self, min_s: float, settle: bool) -> bool:
-        """Hold the beam level for at least ``min_s``; with ``settle`` until the ball is still too:
-        the means of its sensed position over two consecutive ``settle_hold_s`` windows differ by
-        less than ``settle_speed_m_s`` times the window (a mean, as the sensed rate is noisy).
-        True when level (and settled) before the timeout."""
+        """Hold the beam level (:func:`ballbeam.hardware.levelling.hold_until_level`, from the last
+        observation) for at least ``min_s``; with ``settle`` until the ball is still too: the means of its
+        sensed position over two consecutive ``settle_hold_s`` windows differ by less than
+        ``settle_speed_m_s`` times the window (a mean, as the sensed rate is noisy). True when level (and
+        settled) before the timeout."""
         ro, link = self.rig_options, self.link
         dt = self.inner_dt_s
         n_min = int(round(min_s / dt))
         n_hold = max(1, int(round(ro.settle_hold_s / dt)))
-        n_max = n_min + int(round(ro.settle_timeout_s / dt))
-        level_run = 0
-        block, prev_mean = [], None
-        still = not settle
-        obs = self._last
-        for k in range(n_max):
-            th = obs[2]
-            u = self.u_level - self.k_level * th if math.isfinite(th) else 0.0
-            self._board_V = link.send(u, math.nan)
-            obs = link.observe()
+        st = {"block": [], "prev": None, "still": not settle}
+
+        def read():
+            obs = self._last = link.observe()
             if link.tripped:
-                break
-            level_run = level_run + 1 if abs(obs[2]) <= ro.level_tolerance_rad else 0
+                return None
             if settle:
-                block.append(obs[0])
-                if len(block) == n_hold:
-                    mean = sum(block) / n_hold
-                    still = prev_mean is not None and abs(mean - prev_mean) <= ro.settle_speed_m_s * ro.settle_hold_s
-                    prev_mean, block = mean, []
-            if k + 1 >= n_min and level_run >= n_hold and still:
-                self._last = obs
-                return True
-        self._last = obs
-        return False
+                st["block"].append(obs[0])
+                if len(st["block"]) == n_hold:
+                    mean = sum(st["block"]) / n_hold
+                    prev = st["prev"]
+                    st["still"] = prev is not None and abs(mean - prev) <= ro.settle_speed_m_s * ro.settle_hold_s
+                    st["prev"], st["block"] = mean, []
+            return obs[2]
+
+        first = self._last[2]
+        r = hold_until_level(self.leveller, read, self._write_level, min_periods=n_min + 1,
+                             max_periods=n_min + int(round(ro.settle_timeout_s / dt)) + 1,
+                             until=lambda: st["still"], first=first if math.isfinite(first) else 0.0)
+        return r == "level"
+
+    def _write_level(self, u: float) -> None:
+        self._board_V = self.link.send(u, math.nan)
+
+    def _hold_while_placing(self, x0_m: float) -> Placing:
+        """On the board thread: hold the beam level while ``place_ball`` runs on a thread of its own."""
+        link = self.link
+
+        def read():
+            obs = self._last = link.observe()
+            return None if link.tripped else obs[2]
+
+        placing = Placing(lambda: self.place_ball(x0_m))
+        hold_while_placing(self.leveller, read, self._write_level, placing, first=self._last[2])
+        return placing
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -197,25 +218,43 @@ class BallBeamRigEnv(gym.Env):
         if fresh:
             link.open(seed=ep.chain_seed, x0_m=ep.x0_m, friction=o.friction, inductance=o.inductance, noise=o.noise)
 
+        hold = self.hold_while_placing
+
         def level_beam():
             # the encoder zeroed when the board is fresh (the beam level at open on the virtual board, levelled
-            # by hand on a rig, Sec. 6.1.2); later it keeps its zero and only the soft start restarts
+            # by hand on the thesis' rig, Sec. 6.1.2; a BB01 at rest); later it keeps its zero and only the soft
+            # start restarts. The ball is not on a real rig's beam yet: no ball limit until it is placed
             link.start(zero_encoder=fresh)
+            link.safety.ball_limit = virtual
+            self.leveller.reset()
             self._last = link.observe()
             lev = self._hold_level(ro.level_s, settle=False)
-            errs = [] if virtual else link.pause()   # 0 V, watchdog off: the person may take any time
+            # the thesis' rig at 0 V with the watchdog off: the person may take any time; a BB01 held level
+            errs = [] if (virtual or hold or link.tripped) else link.pause()
             return lev, errs
 
         level, errors = link.call(level_beam)
+        if link.tripped:
+            raise RuntimeError(f"the rig stopped while levelling: {link.tripped} ({link.safety.detail})")
         if errors:
             raise RuntimeError(f"the rig could not be paused for the ball: {'; '.join(errors)}")
-        if not virtual:
-            self.place_ball(ep.x0_m)       # on this thread: no board call while the person places the ball
+        placed = True
+        if hold:
+            placing = link.call(lambda: self._hold_while_placing(ep.x0_m))
+            if placing.error is not None:
+                raise placing.error
+            placed = placing.state is True or link.tripped is not None   # a trip is reported below
+        elif not virtual:
+            placed = self.place_ball(ep.x0_m) is not False   # on this thread: no board call meanwhile
+        if not placed:
+            link.stop()
+            raise RuntimeError("the ball was not placed (standard input closed): the rig is at 0 V")
 
         def settle():
-            if not virtual:
+            if not virtual and not hold:
                 link.start(zero_encoder=False)
                 self._last = link.observe()
+            link.safety.ball_limit = True
             ok = self._hold_level(ro.settle_hold_s, settle=True)
             self._truth = link.truth()
             return ok

@@ -209,6 +209,8 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
     board_info: dict = {}
     est_names: list[str] = []
     failure: BaseException | None = None
+    levelling: dict = {}
+    k0 = 0
 
     with WindowsTimer():
         try:
@@ -253,6 +255,18 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
                             request=live.request, clock=o.clock)
             board_info = board.info()
             started = True
+            n_loop = n
+            if o.level is not None:     # a real BB01: level, hold while the ball is placed (hardware/levelling.py)
+                from .levelling import level_and_place
+                live.set_phase("levelling")
+                lv = level_and_place(period, sl, spec, dt, o.level, beat)
+                levelling = lv.as_dict()
+                k0 = lv.periods           # the pacer's grid goes on: the loop's first tick is the next one
+                beat[0] = 0
+                if lv.result != "placed":
+                    n_loop = 0
+                    if sl.reason is None:
+                        stop_reason, stop_detail = lv.result, lv.detail
             live.set_phase("running")
 
             # --- the loop: the shared period (hardware/period.py), its timing and I/O around it ----
@@ -267,7 +281,7 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
             idle_board = getattr(board, "between_samples", None)
             idle_ctrl = getattr(controller, "between_samples", None)
             idle = idle_board is not None or idle_ctrl is not None
-            for k in range(n):
+            for k in range(n_loop):
                 beat[0] = k
                 if k and idle:      # the idle time before tick k (module docstring)
                     t_i = clock()
@@ -280,7 +294,7 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
                         idle_board()
                     c_idle[k - 1] = (clock() - t_i) * 1e6
                 u_cmd = 0.0
-                if sense(k):
+                if sense(k + k0):
                     try:
                         u_cmd = step(period.x_m, period.theta_rad, ref[k]) + exc_l[k]
                     except Exception as e:  # noqa: BLE001 - any controller failure stops the run safely
@@ -363,7 +377,8 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
                             writer.finish(stop_reason, stop_detail, samples=samples,
                                           extra={"board_errors": list(board_errors),
                                                  "overruns": period.overruns if period else 0,
-                                                 "deadline_misses": period.deadline_misses if period else 0})
+                                                 "deadline_misses": period.deadline_misses if period else 0,
+                                                 **({"levelling": levelling} if levelling else {})})
                     except Exception as e:  # noqa: BLE001
                         board_errors.append(f"finish log: {type(e).__name__}: {e}")
             finally:
@@ -409,7 +424,7 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
         board_errors=board_errors, data=data,
         voltage_limit_V=float(getattr(controller, "voltage_limit_V", spec.motor_voltage_limit_V)),
         travel_m=lim.ball_travel_m, left_beam=bool(getattr(board, "left_beam", False)),
-        deadline_misses=misses, limits=limits.as_dict())
+        deadline_misses=misses, limits=limits.as_dict(), levelling=levelling)
 
 
 def run_scenario(board: Board, controller, spec, scenario, options: LoopOptions | None = None) -> LoopResult:

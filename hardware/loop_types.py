@@ -109,6 +109,10 @@ class LoopOptions:
         sample is written and logged; it must not block. If it raises it is dropped.
     cpu : int, optional
         Pin the loop's thread to this CPU for the run (Linux; logged).
+    level : LevelStart, optional
+        Level the beam before the first sample and hold it level while a person places the ball
+        (:func:`~ballbeam.hardware.levelling.level_and_place`: a real BB01's start, ``rig run``'s
+        choice by :func:`~ballbeam.hardware.levelling.levels_before_run`); None starts the loop at once.
     zero_encoder : bool
         Set the encoder to its zero count (:func:`~ballbeam.hardware.calibration.zero_counts`) at the
         start; False keeps the count as it is (after the sign check, which set it).
@@ -141,6 +145,7 @@ class LoopOptions:
     cpu: int | None = None
     skip_missed: bool | None = None
     zero_encoder: bool = True
+    level: Any = None            # hardware.levelling.LevelStart
 
     def __post_init__(self):
         def pos(name, v, zero_ok=False):
@@ -193,6 +198,7 @@ class LoopResult:
     limits: dict = field(default_factory=dict)
     idle_p99_us: float = 0.0    # the board's and controller's work in the loop's idle time (hardware/loop.py)
     idle_max_us: float = 0.0
+    levelling: dict = field(default_factory=dict)   # the levelled start's outcome (hardware.levelling.LevelOutcome)
 
     @property
     def completed(self) -> bool:
@@ -223,4 +229,6 @@ class LoopResult:
         out.update(self.timing())
         out.update({"stop_reason": self.stop_reason, "stop_detail": self.stop_detail, "dry_run": self.dry_run,
                     "log": self.log_path, "board": self.board.get("name"), "board_errors": list(self.board_errors)})
+        if self.levelling:
+            out["levelling"] = dict(self.levelling)
         return out

@@ -13,7 +13,11 @@ not the requested one. What it enforces:
   larger than the beam can turn in one period stop the run (0 V from then on);
 - the command low-pass of App. F.4.2, by the twin's own
   :class:`~ballbeam.models.chain.CommandConditioner` (so the twin and the rig filter alike);
-- a soft start: the command is scaled by a ramp from 0 to 1 over ``ramp_s``;
+- a soft start: the command is scaled by a ramp from 0 to 1 over ``ramp_s`` (after a levelling hold,
+  :meth:`~SafetyLayer.restart_ramp`, a blend from the hold's output to the command);
+- the ball limit is off (:attr:`~SafetyLayer.ball_limit` False) only while the ball is not on the beam
+  yet (the sign check, a levelling before the ball is placed: :mod:`~ballbeam.hardware.levelling`);
+  every other check stays on;
 - dry run: sensors are read and checked, the controller runs, and 0 V is written.
 
 Once tripped, the layer writes 0 V until it is reset; the reason is in :attr:`reason`.
@@ -60,6 +64,8 @@ STOP_REASONS = {
     "log_error": "the run log could not be written (disk full, ...)",
     "error": "an unexpected exception in the loop",
     "not_started": "the board failed before the first sample",
+    "not_level": "the levelling before the run did not bring the beam level in its time",
+    "not_placed": "the person did not confirm that the ball is placed (standard input closed)",
 }
 
 
@@ -100,6 +106,8 @@ class SafetyLayer:
                             else max_encoder_step_counts)
         self._cond = CommandConditioner(spec, dt_s, limit=True, low_pass=low_pass)
         self._ramp_n = int(round(self.ramp_s / self.dt_s)) if self.ramp_s > 0 else 0
+        #: the ball's travel limit is checked (False only while the ball is not on the beam yet)
+        self.ball_limit = True
         self.reset()
 
     def reset(self) -> None:
@@ -109,8 +117,16 @@ class SafetyLayer:
         self.flags = 0
         self.n_sent = 0
         self.last_sent_V = 0.0
+        self._ramp_from_V = 0.0
         self._prev_counts: float | None = None
         self._cond.reset()
+
+    def restart_ramp(self, from_V: float = 0.0) -> None:
+        """Start the soft start again, blending from ``from_V`` board volts (the output a levelling hold
+        left on) to the requested command over ``ramp_s``; the filter keeps its state, so the output
+        goes on from where it is."""
+        self.n_sent = 0
+        self._ramp_from_V = float(from_V) if math.isfinite(from_V) else 0.0
 
     @property
     def tripped(self) -> bool:
@@ -139,7 +155,7 @@ class SafetyLayer:
             self.trip("beam_limit", f"theta = {math.degrees(theta_rad):+.2f} deg, limit "
                                     f"+-{math.degrees(self.theta_limit_rad):.1f} deg")
             return False
-        if abs(x_m) >= self.x_limit_m:
+        if abs(x_m) >= self.x_limit_m and self.ball_limit:
             self.trip("ball_limit", f"x = {x_m:+.4f} m, limit +-{self.x_limit_m} m")
             return False
         return True
@@ -165,7 +181,9 @@ class SafetyLayer:
         n = self.n_sent
         self.n_sent = n + 1
         if n < self._ramp_n:
-            board_V = board_V * ((n + 1) / self._ramp_n)
+            f = (n + 1) / self._ramp_n
+            v0 = self._ramp_from_V
+            board_V = board_V * f if v0 == 0.0 else v0 + (min(lim, max(-lim, board_V)) - v0) * f
             flags |= FLAG_RAMP
         v = self._cond(board_V)
         # belt and braces: the filter's output is a convex mix of clipped values, but the

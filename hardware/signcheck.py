@@ -5,9 +5,10 @@ or an encoder counting the other way, ``--encoder-sign``) makes the first closed
 feedback. :func:`sign_check` puts a pulse of ``+pulse_V`` then ``-pulse_V`` motor volts (model
 sign: positive volts raise theta) on the motor through a :class:`~ballbeam.hardware.tick.Ticker`
 (the loop's period, its safety layer's board limit, stop limits and low-pass; no soft start, the
-pulse being low already), each for ``pulse_s``, then 0 V for as long, and compares how theta
-moved: the change during the positive half minus the change during the negative half must be
-positive. The difference of the two halves cancels a drift that is not the pulse's (the BB01's
+pulse being low already; no ball limit, the ball being off the beam: a BB01's ball at rest would lie
+beyond it, and a resistive wire's sensor with no ball reads anything), each for ``pulse_s``, then
+0 V for as long, and compares how theta moved: the change during the positive half minus the change
+during the negative half must be positive. The difference of the two halves cancels a drift that is not the pulse's (the BB01's
 servo sagging under the beam's weight at low volts). Too little motion either way is no answer
 (the amplifier off, say): ``no_motion``.
 
@@ -97,6 +98,7 @@ def sign_check(board, spec, dt_s: float, options: LoopOptions | None = None, *, 
     o = options if options is not None else LoopOptions()
     o = dataclasses.replace(o, ramp_s=0.0, log_path=None, dry_run=False)
     t = Ticker(board, spec, dt_s, o, request=request, beat=beat)
+    t.safety.ball_limit = False     # the ball is not on the beam yet (docs/rig.md); every other limit holds
     v = float(pulse_fraction) * float(spec.motor_voltage_limit_V)
     n = max(2, int(round(pulse_s / dt_s)))
     needed = max(5 * spec.rad_per_count, math.radians(0.05))

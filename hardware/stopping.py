@@ -61,6 +61,11 @@ STOP_SIGNALS = {"SIGINT": "interrupted", "SIGTERM": "terminated", "SIGHUP": "han
 BLOCKED_SIGNALS = ("SIGTSTP", "SIGTTIN", "SIGTTOU", "SIGVTALRM", "SIGPROF", "SIGXCPU", "SIGXFSZ", "SIGIO",
                    "SIGPOLL", "SIGPWR", "SIGSYS", "SIGTRAP", "SIGSTKFLT", "SIGEMT", "SIGLOST")
 
+#: the phases in which the board thread serves periods, each of which writes its index to the beat: a
+#: real board's call that does not return there for ``hang_s`` ends the process (``levelling``: a real
+#: BB01's hold before its loop, hardware/levelling.py)
+WATCHED_PHASES = ("running", "levelling")
+
 #: exit status when the process is ended because a board call hung without a signal
 EXIT_HUNG = 3
 
@@ -91,7 +96,7 @@ class Live:
     def __init__(self):
         self.request: dict = {}        # {"stop": reason, "signum": n, "at": monotonic time}
         self.beat = [0]                # the board's work writes its period's index here
-        self.phase = "starting"        # starting, running, paused, stopping, done
+        self.phase = "starting"        # starting, levelling, running, paused, stopping, done
         self.phase_at = time.monotonic()
         self.log_path = None           # the run log being written, once open (for an abandoned run's record)
         self.real_board = True
@@ -162,7 +167,7 @@ def _record_abandon(live: Live, reason: str, detail: str) -> None:
             import datetime
             doc["run_end"] = {"stop_reason": reason, "stop_detail": detail, "abandoned": True,
                               "time": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="milliseconds"),
-                              "samples": int(live.beat[0])}
+                              "samples": 0 if live.phase == "levelling" else int(live.beat[0])}
             atomic_write_text(mp, json.dumps(doc, sort_keys=True, indent=1) + "\n")
     except Exception:  # noqa: BLE001 - nothing more can be done for the log
         pass
@@ -388,11 +393,11 @@ class Supervisor:
                                                 f"{self.grace_s:g} s of the signal (phase {live.phase})",
                              128 + req.get("signum", 15))
                 b = live.beat[0]
-                if b != last_beat or live.phase != "running":
+                if b != last_beat or live.phase not in WATCHED_PHASES:
                     last_beat, last_change = b, now
                 elif hang_s is not None and live.real_board and not req and now - last_change > hang_s:
-                    _abandon(live, "board_hung", f"a board call did not return for {hang_s:g} s at sample {b}",
-                             EXIT_HUNG)
+                    where = f"at sample {b}" if live.phase == "running" else f"while {live.phase} (period {b})"
+                    _abandon(live, "board_hung", f"a board call did not return for {hang_s:g} s {where}", EXIT_HUNG)
                 if (live.phase == "stopping" and hang_s is not None and live.real_board
                         and now - live.phase_at > 2 * hang_s + 1):
                     _abandon(live, "board_hung", f"stopping the board did not finish within {2 * hang_s + 1:g} s",

@@ -15,7 +15,9 @@ long (3600: a read that never returns in a test's lifetime). ``motor`` (an outpu
 volt per sample, signed: the rig's wiring) turns that output's volts into encoder motion at each
 clocked sample, for the sign check; a Q4 rig has the thesis' by default (output 0, -100: positive
 board volts turn the beam the negative way, Table 6.2), the SRV02 cards none (a test gives one),
-and ``motor = None`` makes the encoder stand still whatever is written.
+and ``motor = None`` makes the encoder stand still whatever is written. ``motor`` may instead be a
+:class:`Servo`: an SRV02 that carries a BB01's beam, whose weight pulls it back to rest, the arm
+down, where it stops (a test of the levelling before a BB01's run).
 
 It refuses what a card refuses (hil.py's documentation, and the cards' channel counts), so that
 the tests fail where the card would:
@@ -95,6 +97,28 @@ class Clock(IntEnum):
     SYSTEM_CLOCK_1 = -1
     HARDWARE_CLOCK_0 = 0
     HARDWARE_CLOCK_1 = 1
+
+
+class Servo:
+    """An SRV02 carrying a BB01's beam, as the fake's motor: each clocked sample the load shaft turns by
+    ``counts_per_V`` (4X counts per board volt per sample, signed: the wiring) times the output's volts
+    less ``hold_V``, the board volts that hold the beam's weight (so at 0 V the weight turns it back),
+    and it stops at rest, the arm down, the way the weight pulls: it starts there. Fractions of a count
+    are kept, so a low voltage moves it slowly rather than not at all. It moves encoder ``encoder``."""
+
+    def __init__(self, counts_per_V: float, hold_V: float, *, output: int = 0, encoder: int = 0):
+        self.counts_per_V, self.hold_V, self.output, self.encoder = float(counts_per_V), float(hold_V), output, encoder
+        self.down = -1.0 if -counts_per_V * hold_V < 0 else 1.0   # the way the weight turns the shaft at 0 V
+        self.above_rest = 0.0              # counts from rest, against the weight (>= 0)
+        self._whole = 0                    # whole counts applied to the encoder so far
+
+    def step(self, rig: "FakeRig") -> None:
+        v = rig.analog_out.get(self.output, 0.0)
+        up = -self.down * self.counts_per_V * (v - self.hold_V)
+        self.above_rest = max(0.0, self.above_rest + up)
+        whole = int(self.above_rest)
+        rig.encoder[self.encoder] += int(-self.down) * (whole - self._whole)
+        self._whole = whole
 
 
 #: the array typecodes (and numpy dtypes) of hil.py's C buffers
@@ -196,7 +220,9 @@ class FakeRig:
     def _sample(self) -> None:
         if self.script is not None:
             self.script(self, self.samples)
-        if self.motor is not None:
+        if isinstance(self.motor, Servo):
+            self.motor.step(self)
+        elif self.motor is not None:
             ao, k = self.motor
             for c in self.encoder:
                 self.encoder[c] += int(round(k * self.analog_out.get(ao, 0.0)))

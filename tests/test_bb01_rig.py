@@ -3,18 +3,22 @@ SRV02 rigs' Quanser cards (q2_usb, q8_usb) behind the fake ``quanser.hardware``.
 
 Reference numbers: bb01_spec.toml (Quanser's config_bb.m and config_servo.m, EE222's
 run_matlab_ball_and_beam.m), Q2-USB data sheet (two analog inputs, outputs and encoders).
+A real BB01's start (hardware/levelling.py) runs against the fake's :class:`Servo`, an SRV02 whose
+beam's weight pulls it back to rest, arm down, where Quanser zeroes the encoder.
 """
 
+import io
 import json
 import math
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
-from fake_quanser import FakeRig, install, uninstall  # noqa: E402
+from fake_quanser import FakeRig, Servo, install, uninstall  # noqa: E402
 
 from ballbeam.hardware import calibration as calib  # noqa: E402
 from ballbeam.hardware.backends import open_board
@@ -30,6 +34,42 @@ from ballbeam.tools.cli import main  # noqa: E402
 @pytest.fixture(scope="module")
 def bb01():
     return load_spec("bb01")
+
+
+#: the SRV02's load shaft at 100 Hz: K = 1.529 rad/s/V (docs/bb01.md, d_model_param.m) is
+#: 1.529 x 0.01 x 4096 / (2 pi) = 9.97 encoder counts per volt per sample; negative: positive DAC volts turn
+#: theta the negative way (Quanser's wiring, polarity -1)
+SERVO_COUNTS_PER_V = -1.529 * 0.01 * 4096 / (2 * math.pi)
+#: the DAC volts that hold the level beam: the model's 0.37 V at the motor (docs/bb01.md), with the weight
+#: pulling the servo back to rest, arm down, where Quanser zeroes the encoder (THETA_OFF, theta -56 deg)
+HOLD_BOARD_V = -0.37
+#: the ball at rest at the low end: x = K_BS V = -L/10 x 4.7 V = -0.20 m (config_bb.m:45), beyond the 0.19 m
+BALL_AT_END_V = 4.7
+
+
+def _servo():
+    return Servo(SERVO_COUNTS_PER_V, HOLD_BOARD_V)
+
+
+class _Terminal:
+    """Standard input on a terminal, for an in-process ``rig run``: each line read is the person's Enter,
+    after ``on_enter()`` (the test's look at the card then, and its placing of the ball)."""
+
+    buffer = None
+
+    def __init__(self, on_enter):
+        self.on_enter, self.lines = on_enter, 0
+
+    def isatty(self):
+        return True
+
+    def fileno(self):
+        raise OSError("no descriptor")
+
+    def readline(self):
+        self.lines += 1
+        self.on_enter()
+        return "\n"
 
 
 @pytest.fixture
@@ -140,6 +180,7 @@ def test_cli_rig_run_bb01_virtual(tmp_path, capsys):
     assert rc == 0 and out["controller"] == "lqr" and out["samples"] == 100     # 100 Hz, EE222's dt
     meta, data = read_log(log)
     assert meta["limits_in_force"]["ceiling"] == "bb01" and meta["controller"]["structure"] == "lever_lqr"
+    assert "levelling" not in meta["run_end"] and "levelling" not in out    # its plant starts level
     assert "theta" in data and np.all(np.abs(data["theta"]) < load_spec("bb01").lever_arm.servo_angle_limit_rad)
     from ballbeam.models.build_lever import beam_angle_rad, lever_geometry
     geo = lever_geometry(load_spec("bb01"))
@@ -156,10 +197,10 @@ def test_cli_rig_run_bb01_refuses_a_thesis_preset_in_one_line(capsys):
 
 # --- rig run on the SRV02 rigs' Quanser cards ---------------------------------------------------
 def test_bb01_runs_on_a_q2_usb(q2, tmp_path, capsys):
-    q2.motor = (0, -4.0)     # the servo as Quanser's code has it wired: positive DAC volts turn theta negative
+    q2.motor = _servo()      # the servo as Quanser's code has it wired: positive DAC volts turn theta negative
     log = tmp_path / "q2.csv"
     rc = main(["rig", "run", "--spec", "bb01", "--board", "q2_usb", "--duration", "0.3", "--reference", "0.0",
-               "--log", str(log), "--json"])
+               "--log", str(log), "--json", "--ball-placed"])
     out = json.loads(capsys.readouterr().out)
     assert rc == 0 and out["samples"] == 30 and out["board"] == "quanser:q2_usb:0"
     names = q2.names()
@@ -239,3 +280,111 @@ def test_closed_form_beam_angle_is_the_models_linkage():
     ends = [beam_angle_rad(geo, th) for th in (lim, -lim)]
     assert bb.limits.beam_angle_rad == pytest.approx(max(abs(a) for a in ends), rel=1e-12)
     assert ends[0] > 0 > ends[1] and abs(ends[0]) != pytest.approx(abs(ends[1]), rel=0.02)
+
+
+# --- a real BB01's start: level, hold while the ball is placed, then the loop (hardware/levelling.py) ----
+RUN_Q2 = ["rig", "run", "--spec", "bb01", "--board", "q2_usb", "--reference", "0.0"]
+
+
+def test_only_a_real_lever_arm_rig_levels_before_its_run(bb01):
+    from ballbeam.hardware.levelling import holds_while_placing, levels_before_run
+    assert levels_before_run(bb01, True) and not levels_before_run(bb01, False)   # the virtual BB01 starts level
+    assert not levels_before_run(load_spec(), True) and not holds_while_placing(load_spec())  # the thesis' rig
+    assert holds_while_placing(bb01)
+
+
+def test_a_real_bb01_run_levels_holds_while_the_ball_is_placed_then_runs(q2, bb01, tmp_path, monkeypatch, capsys):
+    """From rest (the ball at the low end, beyond the travel limit), the run levels the beam, holds it there with
+    the watchdog reloaded while the person places the ball, and starts its loop from there on Enter."""
+    q2.motor = _servo()
+    q2.analog_in[0] = BALL_AT_END_V
+    cal = calib.calibration_from_spec(bb01)
+    assert abs(calib.volts_to_x_m(cal, BALL_AT_END_V)) > bb01.limits.ball_travel_m
+    seen = {}
+
+    def enter():
+        seen.update(theta=calib.counts_to_theta_rad(cal, q2.encoder[0]), board_V=q2.analog_out[0],
+                    watchdog=q2.watchdog_running, reloads=q2.names().count("watchdog_reload"))
+        time.sleep(0.2)                   # the person takes a while; the board thread holds the beam meanwhile
+        seen.update(reloads_after=q2.names().count("watchdog_reload"), board_V_after=q2.analog_out[0])
+        q2.analog_in[0] = 0.0             # the ball placed at the centre
+
+    term = _Terminal(enter)
+    monkeypatch.setattr(sys, "stdin", term)
+    log = tmp_path / "lv.csv"
+    rc = main(RUN_Q2 + ["--duration", "1", "--log", str(log), "--json"])
+    cap = capsys.readouterr()
+    out = json.loads(cap.out)
+    assert rc == 0 and out["stop_reason"] == "completed" and out["samples"] == 100, cap.err
+    assert term.lines == 1
+    # at Enter: level, the output holding the beam's weight, the watchdog armed and reloaded while waiting
+    assert abs(seen["theta"]) <= math.radians(1.0)
+    assert seen["board_V"] == pytest.approx(HOLD_BOARD_V, abs=0.02) and seen["board_V_after"] != 0.0
+    assert seen["watchdog"] and seen["reloads_after"] > seen["reloads"] + 10
+    lv = out["levelling"]
+    assert lv["result"] == "placed" and lv["wait_s"] >= 0.2
+    # 56 deg at the setpoint's 0.25 rad/s is 3.9 s, then the hold's 0.3 s (and the integral's settling)
+    assert 3.9 < lv["level_s"] < 10.0
+    # the integral found the hold the fake's weight needs (0.37 V at the motor) by the end of the wait, whatever
+    # the model's sign (docs/bb01.md: the twin's weight pulls the other way)
+    assert lv["hold_V"] == pytest.approx(HOLD_BOARD_V * bb01.motor_friction.polarity, abs=1e-3)
+    from ballbeam.hardware.levelling import levelling_offset_V
+    assert lv["model_hold_V"] == levelling_offset_V(bb01)
+    err = cap.err
+    assert err.index("sign check passed") < err.index("the beam is level") < err.index("place the ball")
+    # the loop starts from the levelled state: its first sample level, its soft start blending from the hold
+    meta, data = read_log(log)
+    assert meta["run_end"]["levelling"]["result"] == "placed"
+    assert abs(data["theta"][0]) <= math.radians(1.0)
+    assert data["board_V"][0] == pytest.approx(seen["board_V_after"], abs=0.05)
+    assert np.all(np.abs(data["x"]) < 0.01)
+    # one thread for every driver call (the prompt's thread makes none), 0 V and closed last
+    assert len(q2.threads) == 1 and q2.names()[-1] == "close" and q2.writes[-1] == 0.0 and not q2.is_open
+
+
+def test_off_a_terminal_a_real_bb01_run_refuses_in_one_line_before_the_board_opens(q2, monkeypatch, capsys):
+    q2.motor = _servo()
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(b"")))   # a pipe, not a terminal
+    assert main(RUN_Q2 + ["--duration", "0.2", "--no-log"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "--ball-placed" in err and "not a terminal" in err
+    assert q2.names() == []                                   # the board was never opened
+    # the thesis' rig and the virtual BB01 keep their start: no levelling, no need of a terminal
+    assert main(["rig", "run", "--spec", "bb01", "--board", "virtual", "--duration", "0.05", "--no-log",
+                 "--reference", "0.0"]) == 0
+
+
+def test_ball_placed_starts_once_level_and_the_ball_limit_is_on_from_the_loops_first_sample(q2, tmp_path, capsys):
+    """--ball-placed: no wait; a ball still at the low end (nobody placed it) stops the loop's first sample,
+    at 0 V with the card closed, after the levelling ran with that reading (no ball limit then)."""
+    q2.motor = _servo()
+    q2.analog_in[0] = BALL_AT_END_V
+    log = tmp_path / "end.csv"
+    rc = main(RUN_Q2 + ["--duration", "1", "--log", str(log), "--ball-placed", "--json"])
+    cap = capsys.readouterr()
+    out = json.loads(cap.out)
+    assert rc == 1 and out["stop_reason"] == "ball_limit" and out["samples"] == 1
+    assert out["levelling"]["result"] == "placed" and "--ball-placed: the loop starts" in cap.err
+    assert "place the ball" not in cap.err
+    meta, data = read_log(log)
+    assert meta["run_end"]["stop_reason"] == "ball_limit" and data["board_V"][-1] == 0.0
+    assert abs(data["theta"][0]) <= math.radians(1.0)        # it stopped level, after the levelling
+    assert q2.writes[-1] == 0.0 and q2.names()[-1] == "close" and not q2.is_open
+
+
+def test_a_beam_that_does_not_follow_the_levelling_stops_it_at_0_V(q2, tmp_path, capsys):
+    """The polarity the wrong way round and the sign check skipped: the levelling pushes the servo into its
+    rest; once 15 deg behind the setpoint it stops (not_level, one line naming the field), 0 V, closed."""
+    q2.motor = _servo()
+    q2.analog_in[0] = BALL_AT_END_V
+    p = tmp_path / "wrong.toml"
+    p.write_text('[overlay]\nbase = "bb01"\n\n[motor_friction]\npolarity = 1\n', encoding="utf-8")
+    rc = main(["rig", "run", "--spec", str(p), "--board", "q2_usb", "--reference", "0.0", "--duration", "1",
+               "--no-log", "--ball-placed", "--skip-sign-check", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 1 and out["stop_reason"] == "not_level" and out["samples"] == 0
+    assert "motor_friction.polarity" in out["stop_detail"] and "behind its setpoint" in out["stop_detail"]
+    lv = out["levelling"]
+    # the setpoint at 0.25 rad/s is 15 deg ahead after about 1 s
+    assert lv["periods"] * 0.01 == pytest.approx(math.radians(15) / 0.25, abs=0.15)
+    assert q2.writes[-1] == 0.0 and q2.names()[-1] == "close" and max(abs(v) for v in q2.writes) <= 2.5

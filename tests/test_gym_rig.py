@@ -270,3 +270,47 @@ def test_placing_the_ball_takes_as_long_as_it_takes_at_0_V_with_the_watchdog_off
         assert rig.writes[-1] == 0.0 and rig.names()[-1] == "close"
     finally:
         uninstall()
+
+
+def test_a_bb01_on_a_card_is_levelled_from_rest_and_held_level_while_the_ball_is_placed():
+    """A lever-arm rig's beam falls back to rest at 0 V, so reset levels it from rest (the ball limit off: the
+    ball at rest lies beyond the travel) with the levelling law rig run uses, and holds it level, the
+    watchdog reloaded, while place_ball runs (hardware.levelling.holds_while_placing); then settles with the
+    ball limit on (fake Q2-USB, its servo carrying the beam's weight: tests/test_bb01_rig.py's)."""
+    import math
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).parent))
+    from fake_quanser import FakeRig, Servo, install, uninstall
+
+    from ballbeam.hardware import calibration as calib
+    from ballbeam.models.spec import load_spec
+
+    cal = calib.calibration_from_spec(load_spec("bb01"))
+    rig = FakeRig.card("q2_usb")
+    rig.motor = Servo(-1.529 * 0.01 * 4096 / (2 * math.pi), -0.37)
+    rig.analog_in[0] = 4.7                           # the ball at the low end: x = -0.20 m, beyond 0.19 m
+    install(rig)
+    seen = {}
+
+    def place(x0):
+        seen.update(theta=calib.counts_to_theta_rad(cal, rig.encoder[0]), board_V=rig.analog_out[0],
+                    watchdog=rig.watchdog_running, reloads=rig.names().count("watchdog_reload"))
+        time.sleep(0.2)
+        seen["reloads_after"] = rig.names().count("watchdog_reload")
+        rig.analog_in[0] = -10 * x0 / load_spec("bb01").beam.length_m     # placed at x0 (K_BS = -L/10 m/V)
+
+    try:
+        env = gym.make(bg.RIG_ENV_ID, spec="bb01", board="q2_usb", place_ball=place, ramp_s=0.0, deadline_s=0.5)
+        obs, info = env.reset(seed=0)
+        assert info["level"] and info["settled"] and abs(obs[2]) <= math.radians(1.0)
+        assert abs(seen["theta"]) <= math.radians(1.0) and seen["board_V"] == pytest.approx(-0.37, abs=0.02)
+        assert seen["watchdog"] and seen["reloads_after"] > seen["reloads"] + 10
+        names = rig.names()
+        assert names.count("watchdog_start") == 1 and "watchdog_stop" not in names    # held, never paused
+        assert len(rig.threads) == 1                   # place_ball's thread made no driver call
+        env.step(np.array([0.37 / 10]))
+        env.close()
+        assert rig.writes[-1] == 0.0 and rig.names()[-1] == "close"
+    finally:
+        uninstall()

@@ -49,12 +49,12 @@ SCRIPT = textwrap.dedent("""
 RUN = ["rig", "run", "--board", "q4", "--duration", "20", "--ramp", "0", "--deadline-ms", "1000", "--skip-sign-check"]
 
 
-def _start(tmp_path, stall=None, argv=None, setup=""):
+def _start(tmp_path, stall=None, argv=None, setup="", stdin=None):
     log = tmp_path / "run.csv"
     argv = (argv or RUN) + (["--log", str(log)] if argv is None else [])
     code = SCRIPT.format(tests=str(TESTS), stall=repr(stall or {}), argv=argv, setup=setup)
     p = subprocess.Popen([sys.executable, "-c", code], cwd=str(tmp_path), stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True)
+                         stderr=subprocess.PIPE, text=True, stdin=stdin)
     return p, log
 
 
@@ -196,3 +196,102 @@ def test_kill_9_leaves_a_readable_csv_and_no_stop_record(tmp_path):
     with open(log, newline="") as fh:
         rows = list(csv.reader(fh))
     assert rows[0][0] == "t" and all(len(r) == len(rows[0]) for r in rows[1:-1])
+
+
+# --- a real BB01's start: the levelling and the wait for the ball (hardware/levelling.py) -------------
+BB01_SETUP = """
+rig = fq.FakeRig.card("q2_usb", pace=True)
+rig.motor = fq.Servo(-1.529 * 0.01 * 4096 / (2 * 3.141592653589793), -0.37)   # tests/test_bb01_rig.py's
+rig.analog_in[0] = 4.7                          # the ball at the low end, beyond the 0.19 m travel limit
+"""
+#: the prompt patched to mark the moment the person is asked (it then reads the terminal as ever)
+PROMPT_MARK = """
+import ballbeam.hardware.levelling as _lv
+_ask = _lv.ask_on_terminal
+def _marked_ask(prompt):
+    {then}
+    open({mark!r}, "w").close()
+    return _ask(prompt)
+_lv.ask_on_terminal = _marked_ask
+"""
+BB01_RUN = ["rig", "run", "--spec", "bb01", "--board", "q2_usb", "--duration", "20", "--reference", "0.0"]
+
+
+def _sidecar(log: Path) -> dict:
+    """The sidecar of a run that logged no row (the CSV has its header only; read_log refuses it)."""
+    from ballbeam.models.runlog import meta_path
+    assert log.read_text().count("\n") == 1
+    return json.loads(meta_path(log).read_text(encoding="utf-8"))
+
+
+def _terminal():
+    """A pseudo-terminal for the child's standard input: (the master end to keep open, the child's end)."""
+    import pty
+    return pty.openpty()
+
+
+def test_a_signal_while_a_bb01_levels_ends_at_zero_volts_with_the_board_closed(tmp_path):
+    mark = tmp_path / "levelling"
+    log = tmp_path / "lv.csv"
+    setup = BB01_SETUP + MARK.format(method="task_read", after=100, mark=str(mark))   # the sign check reads 16
+    p, _ = _start(tmp_path, argv=BB01_RUN + ["--ball-placed", "--log", str(log)], setup=setup)
+    _wait_file(p, mark)
+    p.send_signal(signal.SIGTERM)
+    out, err = _finish(p)
+    assert p.returncode == 143 and "Traceback" not in err, err
+    _safe(_rig(out))
+    end = _sidecar(log)["run_end"]
+    assert end["stop_reason"] == "terminated" and end["samples"] == 0
+    lv = end["levelling"]
+    # stopped on its way up: the servo between rest (-56 deg) and level, the levelling's output on until then
+    assert lv["result"] == "tripped" and -0.97 < lv["theta_rad"] < -0.1 and lv["board_V"] != 0.0
+
+
+def test_ctrl_c_while_waiting_for_the_ball_ends_at_zero_volts_with_the_board_closed(tmp_path):
+    """The beam held level on the terminal's prompt (the watchdog reloaded meanwhile); Ctrl-C there stops
+    the hold at its next period: 0 V, the card closed, no loop run."""
+    mark = tmp_path / "asked"
+    log = tmp_path / "wait.csv"
+    master, child = _terminal()
+    try:
+        p, _ = _start(tmp_path, argv=BB01_RUN + ["--log", str(log)], stdin=child,
+                      setup=BB01_SETUP + PROMPT_MARK.format(then="pass", mark=str(mark)))
+        os.close(child)
+        _wait_file(p, mark)
+        time.sleep(0.3)             # the person takes a while
+        p.send_signal(signal.SIGINT)
+        out, err = _finish(p)
+    finally:
+        os.close(master)
+    assert p.returncode == 130 and "Traceback" not in err, err
+    assert "the beam is level" in err and "place the ball" in err
+    _safe(_rig(out))
+    end = _sidecar(log)["run_end"]
+    assert end["stop_reason"] == "interrupted" and end["samples"] == 0
+    lv = end["levelling"]
+    assert lv["result"] == "tripped" and lv["wait_s"] >= 0.3 and abs(lv["theta_rad"]) < 0.0175
+    assert lv["board_V"] == pytest.approx(-0.37, abs=0.05)     # holding the beam's weight until the signal
+
+
+def test_a_read_that_hangs_while_waiting_for_the_ball_ends_the_process(tmp_path):
+    """A hung driver call during the wait is watched as during the loop: the process ends (exit 3) with no
+    further driver call, the card's armed watchdog zeroing the outputs; the sidecar records it."""
+    mark = tmp_path / "asked"
+    log = tmp_path / "hang.csv"
+    master, child = _terminal()
+    try:
+        p, _ = _start(tmp_path, argv=BB01_RUN + ["--log", str(log)], stdin=child,
+                      setup=BB01_SETUP + PROMPT_MARK.format(then="rig.stall = {rig.samples + 30: 3600.0}",
+                                                            mark=str(mark)))
+        os.close(child)
+        _wait_file(p, mark)
+        out, err = _finish(p, timeout=20.0)
+    finally:
+        os.close(master)
+    assert p.returncode == 3, err
+    assert "watchdog" in err and "Traceback" not in err
+    meta = _sidecar(log)
+    end = meta["run_end"]
+    assert end["stop_reason"] == "board_hung" and end["abandoned"] is True and end["samples"] == 0
+    assert "while levelling" in end["stop_detail"]
+    assert meta["limits_in_force"]["watchdog_timeout_s"] == 0.1

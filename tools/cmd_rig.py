@@ -47,7 +47,10 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
                                   "+-4.8 V (App. F.4.2; bb01: 10 V); NaN/inf commands, readings beyond +-30 deg or "
                                   "+-0.35 m (Table 3.1; bb01: the servo's 56 deg, 0.19 m), encoder jumps, a missed deadline (on a real board), a board error, "
                                   "Ctrl-C or SIGTERM write 0 V and stop. Level the beam by hand before "
-                                  "starting: the encoder is zeroed at start (Sec. 6.1.2).")
+                                  "starting: the encoder is zeroed at start (Sec. 6.1.2). A BB01 on a board "
+                                  "(--spec bb01 --board q2_usb, ...) is zeroed at rest instead, as Quanser's code "
+                                  "does: after the sign check the run levels its beam, holds it level while "
+                                  "you place the ball and press Enter, then starts the loop (docs/bb01.md).")
     add_controller_args(r)
     _add_board_args(r)
     add_scenario_args(r)
@@ -69,6 +72,11 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
                    help="pin the loop to CPU N (Linux) and a --rerun stream to the others; default not pinned")
     s.add_argument("--encoder-sign", type=int, choices=[-1, 1], default=1,
                    help="+1 if the encoder counts up as the beam tilts positive (default)")
+    s.add_argument("--ball-placed", action="store_true",
+                   help="a BB01 on a board: the ball is on the beam where the run should start, so once the "
+                        "beam is level the loop starts without waiting for Enter (needed when standard input "
+                        "is not a terminal; a ball not within the travel limit stops the loop's first sample); "
+                        "default off: wait for Enter")
     r.add_argument("--log", metavar="FILE",
                    help="run log CSV, with its metadata in FILE's .meta.json beside it (default a new "
                         "rig-run-<UTC time>.csv in the current folder)")
@@ -189,6 +197,10 @@ def _validate_run(args, spec, dt):
         V.number("--rerun-resync", args.rerun_resync, lo=0.0, hi=V.MAX_DURATION_S, why="s")
     limits = check_hard_limits(spec, watchdog_timeout_s=args.watchdog_ms / 1e3, accept=args.accept_spec_limits,
                                real_board=args.board != "virtual")
+    if _levels(args, spec, args.board != "virtual") and not args.ball_placed and not _stdin_is_terminal():
+        raise UserError("a BB01 on a board levels its beam, then waits for Enter once you have placed the ball, "
+                        "and standard input is not a terminal: run it from one, or give --ball-placed if the ball "
+                        "is already where the run should start")
     log = None
     if not args.no_log:
         log = args.log or default_log_name()
@@ -199,6 +211,37 @@ def _validate_run(args, spec, dt):
         rrd = args.rerun_file or str(Path(log or "rig-run.csv").with_suffix(".rrd"))
         V.check_output_file(rrd, "--rerun-file", overwrite=args.overwrite)   # the one check: no clobbering
     return limits, log, rrd
+
+
+def _levels(args, spec, real_board: bool) -> bool:
+    """Whether this run levels the beam and waits for the ball before its loop (a real BB01's run; a dry run
+    writes 0 V and levels nothing)."""
+    from ballbeam.hardware.levelling import levels_before_run
+    return levels_before_run(spec, real_board) and not args.dry_run
+
+
+def _stdin_is_terminal() -> bool:
+    try:
+        return bool(sys.stdin is not None and sys.stdin.isatty())
+    except (AttributeError, ValueError, OSError):
+        return False
+
+
+PLACE_PROMPT = ("place the ball on the beam at its centre, then press Enter (Ctrl-C stops at 0 V; Ctrl-D gives "
+                "up) ")
+
+
+def _level_start(args, board):
+    """The levelled start of a real BB01's run (hardware/levelling.py): the prompt on the terminal, or none
+    with --ball-placed."""
+    from ballbeam.hardware.levelling import LevelStart, ask_on_terminal
+
+    def say(line):
+        print(f"{board.name}: {line}", file=sys.stderr, flush=True)
+
+    if args.ball_placed:
+        return LevelStart(placing=None, say=lambda line: say(f"{line}; --ball-placed: the loop starts"))
+    return LevelStart(placing=lambda: ask_on_terminal(f"{board.name}: {PLACE_PROMPT}"), say=say)
 
 
 def _run(args) -> int:
@@ -314,7 +357,8 @@ def _run_board(args, spec, dt, sc, chain, ctrl, desc, limits, log, live, on_samp
                 board.safe_close()
                 raise SignCheckError(check.message(spec))
             print(check.message(spec), file=sys.stderr)
-        opts = dataclasses.replace(opts, zero_encoder=not signed, on_sample=on_sample)
+        level = _level_start(args, board) if _levels(args, spec, live.real_board) else None
+        opts = dataclasses.replace(opts, zero_encoder=not signed, on_sample=on_sample, level=level)
         return run_scenario(board, ctrl, spec, sc, opts)
     except BaseException:
         board.safe_close()   # whatever ended us before the loop took the board over: 0 V, closed
@@ -331,9 +375,14 @@ def _report_run(args, res) -> int:
         print(f"{args.controller} on {res.board.get('name', args.board)}: {what} of {res.samples}/{res.planned_samples} "
               f"samples, stop: {res.stop_reason}{' (' + res.stop_detail + ')' if res.stop_detail else ''}")
         for k, v in summ.items():
-            if k in ("stop_reason", "stop_detail", "board"):
+            if k in ("stop_reason", "stop_detail", "board", "levelling"):
                 continue
             print(f"  {k:24s} {v:10.4f}" if isinstance(v, float) else f"  {k:24s} {v!s:>10}")
+        lv = res.levelling
+        if lv:
+            print(f"  levelling: {lv['result']} after {lv['periods']} periods (level in {lv['level_s']:.1f} s, "
+                  f"the ball placed {lv['wait_s']:.1f} s later; theta {math.degrees(lv['theta_rad']):+.2f} deg, "
+                  f"held by {lv['hold_V']:+.2f} V at the motor, the model's {lv['model_hold_V']:+.2f} V)")
     if res.deadline_misses:
         print(f"{res.deadline_misses} of {res.samples} samples were served more than {args.deadline_ms:g} ms late "
               f"(--deadline-ms): counted, not fatal, on the virtual board; every sample was run and logged. "
