@@ -238,16 +238,17 @@ class BallBeamRigEnv(gym.Env):
             raise RuntimeError(f"the rig stopped while levelling: {link.tripped} ({link.safety.detail})")
         if errors:
             raise RuntimeError(f"the rig could not be paused for the ball: {'; '.join(errors)}")
-        placed = True
+        placed, error = True, None
         if hold:
             placing = link.call(lambda: self._hold_while_placing(ep.x0_m))
-            if placing.error is not None:
-                raise placing.error
+            error = placing.error
             placed = placing.state is True or link.tripped is not None   # a trip is reported below
         elif not virtual:
             placed = self.place_ball(ep.x0_m) is not False   # on this thread: no board call meanwhile
-        if not placed:
-            link.stop()
+        if error is not None or not placed:
+            link.stop()                                      # 0 V now, not the watchdog's expiry
+            if error is not None:
+                raise error
             raise RuntimeError("the ball was not placed (standard input closed): the rig is at 0 V")
 
         def settle():

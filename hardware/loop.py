@@ -15,6 +15,11 @@ loop's own timing and I/O around it:
 4. log the sample (:class:`~ballbeam.models.runlog.RunLogWriter`, flushed at least every
    0.1 s, so a run killed mid-way leaves a readable log up to that moment).
 
+With ``options.level`` (a real BB01's run, :mod:`~ballbeam.hardware.levelling`), the loop's own
+periods first level the beam and hold it level while a person places the ball (the ball limit off
+until then, every other check on, the watchdog armed); the loop's first sample is the next tick of
+the same grid, its soft start blended from the hold's output. Its rows start there.
+
 Before anything touches the board, the run's hard limits are checked
 (:func:`~ballbeam.hardware.limits.check_hard_limits`: nothing above the default rig's
 limits without ``accept_spec_limits``) and the log path is checked (an existing log is never
