@@ -274,7 +274,7 @@ class LevelOutcome:
 
     result: str            #: placed, not_level, not_placed or tripped
     periods: int           #: periods served (the loop's pacer goes on from there)
-    level_s: float         #: from the start to level (periods x dt)
+    level_s: float | None  #: from the start to level (periods x dt; None: never level)
     wait_s: float          #: the person's time to place the ball (the host's clock)
     theta_rad: float       #: the beam's angle at the end
     hold_V: float          #: the motor volts holding it there (the integral: the rig's, not the model's)
@@ -315,7 +315,7 @@ def level_and_place(period, safety, spec, dt_s: float, start: LevelStart, beat: 
             t_level[0] = k[0] * dt_s           # the board's periods: its own clock
             if start.say is not None:
                 start.say(f"the beam is level (theta {math.degrees(period.theta_rad):+.2f} deg, holding "
-                    f"{lev.hold_V:+.2f} V at the motor after {t_level[0]:.1f} s)")
+                          f"{lev.hold_V:+.2f} V at the motor after {t_level[0]:.1f} s)")
             result = hold_while_placing(lev, read, write, placing, first=period.theta_rad)
             if result == "not_placed":
                 detail = ("the ball was not placed: " + (f"{type(placing.error).__name__}: {placing.error}"
@@ -334,7 +334,7 @@ def level_and_place(period, safety, spec, dt_s: float, start: LevelStart, beat: 
         if result == "placed" and safety.reason is None:
             safety.ball_limit = True
             safety.restart_ramp(from_V=period.sent_V)
-    return LevelOutcome(result, k[0], t_level[0] if t_level[0] is not None else math.nan, placing.wait_s,
+    return LevelOutcome(result, k[0], t_level[0], placing.wait_s,
                         float(period.theta_rad), float(lev.hold_V), float(lev.offset_V), float(period.sent_V), detail)
 
 

@@ -380,9 +380,11 @@ def _report_run(args, res) -> int:
             print(f"  {k:24s} {v:10.4f}" if isinstance(v, float) else f"  {k:24s} {v!s:>10}")
         lv = res.levelling
         if lv:
-            print(f"  levelling: {lv['result']} after {lv['periods']} periods (level in {lv['level_s']:.1f} s, "
-                  f"the ball placed {lv['wait_s']:.1f} s later; theta {math.degrees(lv['theta_rad']):+.2f} deg, "
-                  f"held by {lv['hold_V']:+.2f} V at the motor, the model's {lv['model_hold_V']:+.2f} V)")
+            when = (f"level in {lv['level_s']:.1f} s, the ball placed {lv['wait_s']:.1f} s later"
+                    if lv["level_s"] is not None else "never level")
+            print(f"  levelling: {lv['result']} after {lv['periods']} periods ({when}; theta "
+                  f"{math.degrees(lv['theta_rad']):+.2f} deg, held by {lv['hold_V']:+.2f} V at the motor, the "
+                  f"model's {lv['model_hold_V']:+.2f} V)")
     if res.deadline_misses:
         print(f"{res.deadline_misses} of {res.samples} samples were served more than {args.deadline_ms:g} ms late "
               f"(--deadline-ms): counted, not fatal, on the virtual board; every sample was run and logged. "
