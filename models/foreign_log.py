@@ -346,35 +346,41 @@ def import_log(src: str | Path, out_path: str | Path, options: ImportOptions = I
     if src.is_file() and _is_run_log(src):
         return _import_run_log(src, out, options, plain, overwrite)
     names, data, comments, info = read_table(src)
-    cols = _columns(names, data, options, src)
     mapping = dict(options.mapping) if options.mapping is not None else {f: f for f in FIELDS if f in names}
+    out_cols, rec = _on_grid(names, data, options, src, mapping)
+    rec.update(columns=names, delimiter=info["delimiter"], header=info["header"], rows=info["rows"],
+               comments=comments,
+               resample="linear interpolation onto the uniform grid" if rec["resampled"] else None,
+               note="no part of this project's rig chain (sensor and command filters, calibrations) applies")
+    meta = _imported_meta(rec)
+    grid, step, gap, resample = out_cols["t"], rec["step_s"], rec["largest_gap_s"], rec["resampled"]
+    write_log(out, out_cols, meta, overwrite=overwrite, required=("t", "x"))
+    n = len(grid)
+    return ImportResult(out, meta, n, step, float(grid[-1]) if n else 0.0, gap, resample)
+
+
+def _on_grid(names, data, options: ImportOptions, src: Path, mapping: dict) -> tuple[dict, dict]:
+    """The mapped, scaled columns of a table on its uniform time grid (``t`` from 0), and the ``imported``
+    record's facts about them (the source file, the mapping, the grid, the input)."""
+    cols = _columns(names, data, options, src)
     t = _time(cols, options, src, len(data))
     grid, step, gap, resample, ginfo = _grid(t, options, src)
     t0 = float(t[0])
     if resample:
         cols = {f: np.interp(grid + t0, t, v) for f, v in cols.items()}
-    order = [f for f in FIELDS if f in cols]
-    out_cols = {"t": grid, **{f: cols[f] for f in order}}
     inputs = [f for f in INPUT_FIELDS if f in cols]
-    meta = {
-        "source": "imported",
-        "dt_s": step,
-        "chain": None,
-        "chain_applies": False,
-        "input": inputs[0] if inputs else None,
-        "imported": {
-            "file": str(src.resolve()), "bytes": src.stat().st_size, "sha256": _sha256(src),
-            "columns": names, "map": mapping, "scale": dict(options.scale),
-            "inputs": inputs, "delimiter": info["delimiter"], "header": info["header"], "rows": info["rows"],
-            "comments": comments, "t_offset_s": t0, "resampled": resample,
-            "resample": "linear interpolation onto the uniform grid" if resample else None,
-            "step_s": step, "largest_gap_s": gap, **ginfo,
-            "note": "no part of this project's rig chain (sensor and command filters, calibrations) applies",
-        },
-    }
-    write_log(out, out_cols, meta, overwrite=overwrite, required=("t", "x"))
-    n = len(grid)
-    return ImportResult(out, meta, n, step, float(grid[-1]) if n else 0.0, gap, resample)
+    out_cols = {"t": grid, **{f: cols[f] for f in FIELDS if f in cols}}
+    rec = {"file": str(src.resolve()), "bytes": src.stat().st_size, "sha256": _sha256(src), "map": mapping,
+           "scale": dict(options.scale), "inputs": inputs, "t_offset_s": t0, "resampled": resample,
+           "step_s": step, "largest_gap_s": gap, **ginfo}
+    return out_cols, rec
+
+
+def _imported_meta(rec: dict) -> dict:
+    """The sidecar of an imported log: no chain applies; its ``imported`` record."""
+    inputs = rec["inputs"]
+    return {"source": "imported", "dt_s": rec["step_s"], "chain": None, "chain_applies": False,
+            "input": inputs[0] if inputs else None, "imported": rec}
 
 
 def opts_plain(o: ImportOptions) -> bool:
@@ -416,21 +422,11 @@ def _import_run_log(src: Path, out: Path, options: ImportOptions, plain: bool, o
     opts = options if options.mapping is not None else ImportOptions(
         mapping={f: f for f in FIELDS if f in names}, scale=options.scale, dt_s=options.dt_s,
         resample_dt_s=options.resample_dt_s, max_gap_s=options.max_gap_s, rel_tol=options.rel_tol)
-    cols = _columns(names, arr, opts, src)
-    tt = _time(cols, opts, src, len(arr))
-    grid, step, gap, resample, ginfo = _grid(tt, opts, src)
-    t0 = float(tt[0])
-    if resample:
-        cols = {f: np.interp(grid + t0, tt, v) for f, v in cols.items()}
-    order = [f for f in FIELDS if f in cols]
-    inputs = [f for f in INPUT_FIELDS if f in cols]
-    new_meta = {"source": "imported", "dt_s": step, "chain": None, "chain_applies": False,
-                "input": inputs[0] if inputs else None,
-                "imported": {"file": str(src.resolve()), "bytes": src.stat().st_size, "sha256": _sha256(src),
-                             "columns": names, "map": dict(opts.mapping), "scale": dict(opts.scale), "inputs": inputs,
-                             "t_offset_s": t0, "resampled": resample, "step_s": step, "largest_gap_s": gap, **ginfo,
-                             "original_meta": meta,
-                             "note": "a ballbeam run log transformed (mapped, scaled or resampled): its chain "
-                                     "record no longer describes these samples"}}
-    write_log(out, {"t": grid, **{f: cols[f] for f in order}}, new_meta, overwrite=overwrite, required=("t", "x"))
+    out_cols, rec = _on_grid(names, arr, opts, src, dict(opts.mapping))
+    rec.update(columns=names, original_meta=meta,
+               note="a ballbeam run log transformed (mapped, scaled or resampled): its chain record no longer "
+                    "describes these samples")
+    new_meta = _imported_meta(rec)
+    write_log(out, out_cols, new_meta, overwrite=overwrite, required=("t", "x"))
+    grid, step, gap, resample = out_cols["t"], rec["step_s"], rec["largest_gap_s"], rec["resampled"]
     return ImportResult(out, new_meta, len(grid), step, float(grid[-1]), gap, resample)

@@ -31,28 +31,34 @@ def _module_parts(pkg: str, root: Path, f: Path) -> list[str]:
     return parts[:-1] if parts[-1] == "__init__" else parts
 
 
-def imported_packages(pkg: str, root: Path, f: Path) -> set[tuple[str, int]]:
-    """(ballbeam package, line) of every import of one module, relative ones resolved."""
+def _imports(pkg: str, root: Path, f: Path) -> list[tuple[str, int]]:
+    """(dotted name, line) of everything one module imports, relative imports resolved: ``import a.b``
+    gives ``a.b``; ``from m import n`` gives ``m.n`` (a submodule, or a name inside ``m``)."""
     tree = ast.parse(f.read_text(), filename=str(f))
     here = _module_parts(pkg, root, f)
     is_pkg = f.name == "__init__.py"
-    out = set()
+    out = []
     for node in ast.walk(tree):
-        names: list[str] = []
         if isinstance(node, ast.Import):
-            names = [a.name for a in node.names]
+            out += [(a.name, node.lineno) for a in node.names]
         elif isinstance(node, ast.ImportFrom):
             if node.level:
                 base = here if is_pkg else here[:-1]
                 base = base[: len(base) - (node.level - 1)]
-                mod = base + (node.module.split(".") if node.module else [])
-                names = [".".join(mod)] if node.module else [".".join(mod + [a.name]) for a in node.names]
+                mod = ".".join(base + (node.module.split(".") if node.module else []))
             else:
-                names = [node.module or ""]
-        for n in names:
-            p = n.split(".")
-            if len(p) >= 2 and p[0] == "ballbeam":
-                out.add((p[1], node.lineno))
+                mod = node.module or ""
+            out += [(f"{mod}.{a.name}", node.lineno) for a in node.names]
+    return out
+
+
+def imported_packages(pkg: str, root: Path, f: Path) -> set[tuple[str, int]]:
+    """(ballbeam package, line) of every import of one module, relative ones resolved."""
+    out = set()
+    for name, line in _imports(pkg, root, f):
+        p = name.split(".")
+        if len(p) >= 2 and p[0] == "ballbeam":
+            out.add((p[1], line))
     return out
 
 
@@ -118,27 +124,12 @@ def _modules() -> dict[str, Path]:
 def imported_modules(pkg: str, root: Path, f: Path, known: set[str]) -> set[str]:
     """Every ``ballbeam`` module one module imports (``from . import m`` and ``from .m import name`` both
     name module ``m``; a name that is not a module names the module it is taken from)."""
-    tree = ast.parse(f.read_text(), filename=str(f))
-    here = _module_parts(pkg, root, f)
-    is_pkg = f.name == "__init__.py"
     out = set()
-    for node in ast.walk(tree):
-        cands: list[str] = []
-        if isinstance(node, ast.Import):
-            cands = [a.name for a in node.names]
-        elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                base = here if is_pkg else here[:-1]
-                base = base[: len(base) - (node.level - 1)]
-                mod = ".".join(base + (node.module.split(".") if node.module else []))
-            else:
-                mod = node.module or ""
-            cands = [f"{mod}.{a.name}" if f"{mod}.{a.name}" in known else mod for a in node.names]
-        for c in cands:
-            while c and c not in known:          # a name inside a module: the module
-                c = c.rpartition(".")[0]
-            if c:
-                out.add(c)
+    for c, _ in _imports(pkg, root, f):
+        while c and c not in known:          # a name inside a module: the module
+            c = c.rpartition(".")[0]
+        if c:
+            out.add(c)
     return out
 
 
