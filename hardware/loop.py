@@ -3,15 +3,17 @@
 :func:`run_loop` runs a runtime controller (the same object the twin runs, see
 :mod:`ballbeam.control.runtime`) on a :class:`~ballbeam.hardware.board.Board`, with its
 options in one frozen :class:`LoopOptions`. Each period is the shared
-:class:`~ballbeam.hardware.period.Period` (the one the stepped ticker runs too), with the
+:class:`~ballbeam.hardware.period.Period` (the one the stepped ticker runs too), whose arithmetic is the
+twin's closed-loop period (the signal chain's calibrate and condition steps, docs/physics.md), with the
 loop's own timing and I/O around it:
 
 1. :meth:`Period.sense <ballbeam.hardware.period.Period.sense>`: wait for the tick (the
    board's hardware clock or a monotonic clock), read, reload the watchdog, check the
    deadline and a stop request, calibrate, check the readings;
 2. ``controller.step(x, theta, reference)`` -> motor volts (plus any excitation);
-3. :meth:`Period.actuate <ballbeam.hardware.period.Period.actuate>`: the wiring polarity, the
-   safety layer (limit, filter, ramp), the write; the value really written is what the log records;
+3. :meth:`Period.actuate <ballbeam.hardware.period.Period.actuate>`: the command over the amplifier's
+   gain, the safety layer (ramp, then the chain's limit and filter), the wiring polarity, the write; the
+   value really written is what the log records;
 4. log the sample (:class:`~ballbeam.models.runlog.RunLogWriter`, flushed at least every
    0.1 s, so a run killed mid-way leaves a readable log up to that moment).
 
@@ -165,6 +167,10 @@ def _prepare(board, controller, spec, reference_m, excitation_V, o: LoopOptions)
         from .limits import LimitError
         raise LimitError(f"the safety layer's board limit {o.safety.limit_V:g} V is above the limit in force "
                          f"{limits.board_command_limit_V:g} V")
+    if o.safety is not None and o.safety.polarity != int(spec.motor_friction.polarity):
+        raise ValueError(f"the safety layer writes with polarity {o.safety.polarity:+d}, the spec's wiring is "
+                         f"{int(spec.motor_friction.polarity):+d} (motor_friction.polarity): build it with "
+                         f"SafetyLayer(..., polarity={int(spec.motor_friction.polarity)})")
     if o.log_path is not None:
         from ballbeam.models.runlog import check_log_path
         check_log_path(o.log_path, overwrite=o.overwrite_log)
@@ -186,7 +192,7 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
     affinity_was = None
     cal = calib.calibration_from_spec(spec, encoder_sign=o.encoder_sign)
     sl = o.safety if o.safety is not None else SafetyLayer(spec, dt, ramp_s=o.ramp_s, dry_run=o.dry_run,
-                                                           low_pass=o.low_pass)
+                                                           low_pass=o.low_pass, polarity=cal.polarity)
     lim = spec.limits
     beam_angle = alpha_of(spec)      # a lever-arm rig's log also carries the beam angle, alpha
 

@@ -11,8 +11,13 @@ not the requested one. What it enforces:
 - a non-finite reading, the beam beyond +-``limits.beam_angle_rad`` (Table 3.1: +-30 deg),
   the ball at or beyond +-``limits.ball_travel_m`` (Table 3.1: 0.35 m) or an encoder step
   larger than the beam can turn in one period stop the run (0 V from then on);
-- the command low-pass of App. F.4.2, by the twin's own
-  :class:`~ballbeam.models.chain.CommandConditioner` (so the twin and the rig filter alike);
+- the command limit and low-pass of App. F.4.2 are the twin's own chain step: the layer holds the rig's
+  half of the signal chain, :attr:`~SafetyLayer.steps` (:func:`~ballbeam.models.chain.chain_steps` on
+  floats, built once), whose ``condition`` conditions every command and whose ``calibrate`` the period
+  (:mod:`~ballbeam.hardware.period`) calibrates every reading with; so a new element of the chain reaches
+  the rig as it reaches the twin. A command is conditioned in the model's sign, as the twin's chain
+  conditions it, and :meth:`~SafetyLayer.send` writes ``polarity`` times it (the wiring's sign,
+  ``motor_friction.polarity``; the condition commutes with it exactly, a symmetric clip and a linear filter);
 - a soft start: the command is scaled by a ramp from 0 to 1 over ``ramp_s`` (after a levelling hold,
   :meth:`~SafetyLayer.restart_ramp`, a blend from the hold's output to the command);
 - the ball limit is off (:attr:`~SafetyLayer.ball_limit` False) only while the ball is not on the beam
@@ -28,7 +33,7 @@ from __future__ import annotations
 
 import math
 
-from ballbeam.models.chain import CommandConditioner
+from ballbeam.models.chain import SCALAR, Chain, ChainConstants, ChainState, chain_steps
 
 from .calibration import encoder_step_limit_counts
 
@@ -88,13 +93,20 @@ class SafetyLayer:
     max_encoder_step_counts : int, optional
         Largest credible encoder change per period; default from the motor's top speed
         (:func:`~ballbeam.hardware.calibration.encoder_step_limit_counts`).
+    polarity : int
+        The wiring's sign between the command path and the board (``motor_friction.polarity``, as the
+        loop and the ticker pass it): :meth:`send` writes ``polarity`` times the conditioned command, and
+        :meth:`restart_ramp` takes the board output as written. 1 (the default): what goes in goes out.
     """
 
     def __init__(self, spec, dt_s: float, *, ramp_s: float = 1.0, dry_run: bool = False, low_pass: bool = True,
                  theta_limit_rad: float | None = None, x_limit_m: float | None = None,
-                 max_encoder_step_counts: int | None = None):
+                 max_encoder_step_counts: int | None = None, polarity: int = 1):
         if not (math.isfinite(ramp_s) and ramp_s >= 0):
             raise ValueError(f"ramp_s must be a non-negative number, got {ramp_s!r}")
+        if polarity not in (-1, 1):
+            raise ValueError(f"polarity must be -1 or +1, got {polarity!r}")
+        self.polarity = int(polarity)
         self.limit_V = float(spec.electronics.board_command_limit_V)
         self.dt_s = float(dt_s)
         self.ramp_s = float(ramp_s)
@@ -104,7 +116,13 @@ class SafetyLayer:
         self.x_limit_m = float(spec.limits.ball_travel_m if x_limit_m is None else x_limit_m)
         self.max_step = int(encoder_step_limit_counts(spec, dt_s) if max_encoder_step_counts is None
                             else max_encoder_step_counts)
-        self._cond = CommandConditioner(spec, dt_s, limit=True, low_pass=low_pass)
+        #: the chain's numbers at this period (the command limit on, its low-pass as ``low_pass`` says)
+        self.constants = ChainConstants.from_spec(spec, dt_s, Chain(command_filter=low_pass))
+        #: the chain's state: ``cmd``, the command filter's output (board V, the model's sign)
+        self.chain = ChainState()
+        #: the rig's half of the signal chain, the twin's steps: ``calibrate`` and ``condition``
+        self.steps = chain_steps(SCALAR, self.constants, self.chain)
+        self._condition = self.steps.condition
         self._ramp_n = int(round(self.ramp_s / self.dt_s)) if self.ramp_s > 0 else 0
         #: the ball's travel limit is checked (False only while the ball is not on the beam yet)
         self.ball_limit = True
@@ -119,14 +137,14 @@ class SafetyLayer:
         self.last_sent_V = 0.0
         self._ramp_from_V = 0.0
         self._prev_counts: float | None = None
-        self._cond.reset()
+        self.chain.cmd = 0.0
 
     def restart_ramp(self, from_V: float = 0.0) -> None:
-        """Start the soft start again, blending from ``from_V`` board volts (the output a levelling hold
-        left on) to the requested command over ``ramp_s``; the filter keeps its state, so the output
-        goes on from where it is."""
+        """Start the soft start again, blending from ``from_V`` board volts as written (the output a
+        levelling hold left on) to the requested command over ``ramp_s``; the filter keeps its state, so
+        the output goes on from where it is."""
         self.n_sent = 0
-        self._ramp_from_V = float(from_V) if math.isfinite(from_V) else 0.0
+        self._ramp_from_V = self.polarity * float(from_V) if math.isfinite(from_V) else 0.0
 
     @property
     def tripped(self) -> bool:
@@ -137,7 +155,7 @@ class SafetyLayer:
         if self.reason is None:
             self.reason = reason
             self.detail = detail
-            self._cond.reset()
+            self.chain.cmd = 0.0
 
     # --- measurements ------------------------------------------------------------------
     def check(self, counts: float, ai_V: float, x_m: float, theta_rad: float) -> bool:
@@ -162,7 +180,8 @@ class SafetyLayer:
 
     # --- commands ----------------------------------------------------------------------
     def condition(self, board_V: float) -> float:
-        """The board voltage that may go out for a requested one (advances ramp and filter).
+        """The board voltage that may go out for a requested one, both in the command path's sign (the
+        model's, where :meth:`send` applies the wiring's polarity); advances ramp and filter.
 
         Always finite and within +-``limit_V``; 0 once tripped or in a dry run. Sets
         :attr:`flags` for this sample.
@@ -178,6 +197,12 @@ class SafetyLayer:
         lim = self.limit_V
         if board_V > lim or board_V < -lim:
             flags |= FLAG_CLIPPED
+        # Beyond the twin's command path (the chain's condition, the last step here, is the twin's own) the
+        # rig's has: the clip flagged for the log (the twin's chain clips without a record); the soft start,
+        # which scales the command before the condition (a motor is not stepped from rest; the twin's runs
+        # start at rest and are compared with simulate's, so its chain has none), or after a BB01's levelling
+        # hold blends from the hold's output (the held beam is not dropped at the hand-over); the trip and
+        # the dry run, which put 0 V out whatever was asked.
         n = self.n_sent
         self.n_sent = n + 1
         if n < self._ramp_n:
@@ -185,7 +210,7 @@ class SafetyLayer:
             v0 = self._ramp_from_V
             board_V = board_V * f if v0 == 0.0 else v0 + (min(lim, max(-lim, board_V)) - v0) * f
             flags |= FLAG_RAMP
-        v = self._cond(board_V)
+        v = self._condition(board_V)
         # belt and braces: the filter's output is a convex mix of clipped values, but the
         # limit must hold even if the filter were changed
         if not (-lim <= v <= lim):
@@ -194,15 +219,18 @@ class SafetyLayer:
         return 0.0 if self.dry_run else v
 
     def send(self, board, board_V: float) -> float:
-        """Condition ``board_V``, write it to ``board``; returns the voltage really written."""
+        """Condition ``board_V`` (the command path's sign), write ``polarity`` times it to ``board``;
+        returns the voltage really written."""
         v = self.condition(board_V)
+        if v and self.polarity < 0:      # (0 V goes out as +0.0)
+            v = -v
         written = board.write(v)
         self.last_sent_V = v
         return v if written is None else float(written)
 
     def stop(self, board) -> float:
         """Write 0 V now (the way out of every run); returns what was written."""
-        self._cond.reset()
+        self.chain.cmd = 0.0
         written = board.write(0.0)
         self.last_sent_V = 0.0
         return 0.0 if written is None else float(written)

@@ -8,7 +8,8 @@ caller that computes the command itself between them. Both run the one period of
 1. :meth:`Ticker.tick`: :meth:`Period.sense <ballbeam.hardware.period.Period.sense>` (wait,
    read, watchdog, deadline, a stop request, calibrate, check); a trip writes 0 V at once;
 2. :meth:`Ticker.send`: :meth:`Period.actuate <ballbeam.hardware.period.Period.actuate>`
-   (polarity, the safety layer, the board), and the period's row to the run log
+   (the amplifier's gain, the safety layer and its chain step, the polarity, the board), and the
+   period's row to the run log
    (:class:`~ballbeam.models.runlog.RunLogWriter`) if one was asked for.
 
 Its options are the loop's :class:`~ballbeam.hardware.loop_types.LoopOptions` (the one options
@@ -89,7 +90,7 @@ class Ticker:
             from ballbeam.models.runlog import check_log_path
             check_log_path(o.log_path, overwrite=o.overwrite_log)
         self.cal = calib.calibration_from_spec(spec, encoder_sign=o.encoder_sign)
-        self.safety = SafetyLayer(spec, self.dt_s, ramp_s=o.ramp_s, low_pass=o.low_pass)
+        self.safety = SafetyLayer(spec, self.dt_s, ramp_s=o.ramp_s, low_pass=o.low_pass, polarity=self.cal.polarity)
         self.request = request if request is not None else {}
         self.beat = beat if beat is not None else [0]
         self.watchdog = False
