@@ -38,7 +38,7 @@ class RecordingBoard(Board):
     def close(self):
         self._open = False
 
-    def zero_encoder(self):
+    def zero_encoder(self, counts=0):
         pass
 
 
@@ -195,3 +195,53 @@ def test_whole_loop_writes_within_limit_for_any_controller_output(spec, outputs)
     assert b.writes[-1] == 0.0
     if any(not math.isfinite(v) for v in outputs):
         assert r.stop_reason == "nonfinite_command"
+
+
+def test_the_wiring_polarity_is_applied_at_the_write(spec):
+    """The command path conditions in the model's sign (the twin chain's) and writes polarity x it: the same
+    requests give mirrored writes, bit for bit (a symmetric clip and a linear filter); 0 V goes out as +0.0;
+    a levelling hold's output, given as written, starts the blend where the board is."""
+    reqs = [0.3, 2.0, 7.0, -9.0, 0.0, 1e-3] * 10
+    plus, minus = (SafetyLayer(spec, DT, ramp_s=0.004, low_pass=True, polarity=p) for p in (1, -1))
+    bp, bm = RecordingBoard(), RecordingBoard()
+    clipped = 0
+    for r in reqs:
+        assert minus.send(bm, r) == -plus.send(bp, r)
+        clipped += bool(minus.flags & FLAG_CLIPPED)
+    assert bm.writes == [-v for v in bp.writes] and clipped == 20 and len(set(bp.writes)) > 50
+    minus.trip("beam_limit")
+    assert math.copysign(1.0, minus.send(bm, 1.0)) == 1.0
+    sl = SafetyLayer(spec, DT, ramp_s=0.005, low_pass=False, polarity=-1)          # 5 periods
+    held, v = 0.37, 2.0                         # the board at +0.37 V; the controller asks 2 V (model sign)
+    sl.restart_ramp(from_V=held)
+    got = [sl.send(RecordingBoard(), v) for _ in range(6)]
+    assert got == pytest.approx([held + (-v - held) * (i + 1) / 5 for i in range(5)] + [-v], abs=1e-15)
+    with pytest.raises(ValueError):
+        SafetyLayer(spec, DT, polarity=0)
+
+
+def test_a_safety_layer_of_the_other_polarity_is_refused_before_the_board_opens(spec):
+    """A preconfigured safety layer must write with the spec's wiring sign, else the loop would drive the
+    motor the wrong way: refused before anything touches the board."""
+    from ballbeam.hardware.loop import LoopOptions, run_loop
+
+    class Never(RecordingBoard):
+        def open(self):
+            raise AssertionError("opened")
+
+    class Ctrl:
+        dt_s = DT
+
+        def reset(self):
+            pass
+
+        def step(self, x, th, r):
+            return 0.0
+
+    assert spec.motor_friction.polarity == -1
+    with pytest.raises(ValueError, match="polarity"):
+        run_loop(Never(), Ctrl(), spec, [0.0] * 3,
+                 options=LoopOptions(realtime=False, handle_signals=False, safety=SafetyLayer(spec, DT)))
+    r = run_loop(RecordingBoard(), Ctrl(), spec, [0.0] * 3, options=LoopOptions(
+        realtime=False, handle_signals=False, safety=SafetyLayer(spec, DT, polarity=-1)))
+    assert r.stop_reason == "completed" and r.samples == 3

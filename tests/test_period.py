@@ -89,30 +89,112 @@ def test_the_calibration_is_the_rigs():
         assert c.calibrate(0, (c.sensor_centre + 0.5) * c.sensor_gain_V)[0] == pytest.approx(-L / 2, rel=1e-12)
 
 
-def test_decide_is_the_rigs_command_path():
-    """``decide`` (calibrate, control, condition: what a board's loop runs between read and write) is the
-    hardware's calibration, the controller and the safety layer's CommandConditioner, number for number;
-    the wiring's polarity, which the hardware applies before conditioning, commutes with the condition
-    exactly (a symmetric clip and a linear filter), so the board gets ``polarity`` times ``decide``'s."""
-    from ballbeam.hardware import calibration as hw
+class _PD:
+    """:func:`_pd` as a runtime controller (``reset``, ``step``, ``dt_s``)."""
 
-    spec = load_spec()
-    c = ChainConstants.from_spec(spec, DT, Chain())
-    decide = period(chain_steps(SCALAR, c, ChainState()), _pd, c.amplifier_gain).decide
-    cal = hw.calibration_from_spec(spec)
-    cond = CommandConditioner(spec, DT)
-    assert cal.polarity == -1            # the thesis rig's wiring (Table 6.2): the sign is exercised
-    rng = np.random.default_rng(5)
+    def __init__(self, dt_s):
+        self.dt_s = dt_s
+
+    def reset(self):
+        pass
+
+    def step(self, x_m, theta_rad, reference_m):
+        return _pd(x_m, theta_rad, reference_m)
+
+
+def _scripted_board(readings):
+    """A board that serves ``readings`` (counts, volts), one a period, and keeps what is written, as written."""
+    from ballbeam.hardware.board import Board
+
+    class Scripted(Board):
+        name = "scripted"
+        real_hardware = False
+
+        def __init__(self):
+            self.k, self.writes, self._open = 0, [], False
+
+        def open(self):
+            self._open = True
+
+        def read(self):
+            self.k += 1
+            return readings[self.k - 1]
+
+        def write(self, board_V):
+            self.writes.append(board_V)
+
+        def close(self):
+            self._open = False
+
+        def zero_encoder(self, counts=0):
+            pass
+
+    return Scripted()
+
+
+def _rig_readings(spec, dt, n, seed):
+    """``n`` periods of (counts, analog-input volts) a rig could read, within its limits: the ball within half
+    its travel, the measured angle within half its limit, the encoder moving less than it can in a period."""
+    from ballbeam.hardware.calibration import encoder_step_limit_counts
+
+    c = ChainConstants.from_spec(spec, dt, Chain())
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-0.5, 0.5, n) * spec.limits.ball_travel_m
+    top = int(0.5 * spec.measured_angle_limit_rad * c.counts_per_rad)
+    step = encoder_step_limit_counts(spec, dt) - 1
+    counts = np.clip(np.cumsum(rng.integers(-step, step + 1, n)), -top, top)
+    return [(int(k), float(c.sensor_gain_V * (c.sensor_centre - xi / c.length_m))) for k, xi in zip(counts, x)]
+
+
+@pytest.mark.parametrize("name, encoder_sign, low_pass", [("thesis", 1, True), ("thesis", -1, False), ("bb01", 1, True)])
+def test_the_rig_loop_and_the_ticker_are_the_period(name, encoder_sign, low_pass):
+    """The hardware's period (hardware/period.py, run by ``run_loop`` and by the ``Ticker``) is the closed-loop
+    period's ``decide`` (calibrate, control, condition) on the twin's chain steps, number for number: the
+    log's x, theta and command are ``decide``'s of the board's readings (the counts times the encoder's sign),
+    and the board gets the wiring's polarity times ``decide``'s board volts (both rigs wired -1: the sign is
+    exercised). The soft start is off: it is the rig's own (hardware/safety.py)."""
+    from ballbeam.hardware.loop import LoopOptions, run_loop
+    from ballbeam.hardware.tick import Ticker
+
+    spec = load_spec(name)
+    dt = 1.0 / spec.sampling.control_rate_Hz
+    n = 300
+    reads = _rig_readings(spec, dt, n, seed=7)
+    rng = np.random.default_rng(8)
+    ref = rng.uniform(-0.5, 0.5, n) * spec.limits.ball_travel_m
+    exc = rng.standard_normal(n) * 2.0
+    pol = int(spec.motor_friction.polarity)
+    assert pol == -1
+    opts = LoopOptions(realtime=False, ramp_s=0.0, low_pass=low_pass, handle_signals=False, encoder_sign=encoder_sign,
+                       watchdog_timeout_s=0.0)
+
+    def expected():
+        c = ChainConstants.from_spec(spec, dt, Chain(command_filter=low_pass))
+        decide = period(chain_steps(SCALAR, c, ChainState()), _pd, c.amplifier_gain).decide
+        return [decide(encoder_sign * k, v, float(r), float(e)) for (k, v), r, e in zip(reads, ref, exc)]
+
+    want = expected()
+    board = _scripted_board(reads)
+    r = run_loop(board, _PD(dt), spec, ref, exc, opts)
+    assert r.stop_reason == "completed" and r.samples == n
+    d = r.data
     limited = 0
-    for counts, ai, r in zip(rng.integers(-3000, 3000, 300).tolist(), rng.uniform(1, 8, 300).tolist(),
-                             rng.uniform(-0.2, 0.2, 300).tolist()):
-        x, th = hw.volts_to_x_m(cal, ai), hw.counts_to_theta_rad(cal, counts)
-        u = _pd(x, th, r)
-        dx, dth, du, board = decide(counts, ai, r, 0.0)
-        assert (dx, dth, du) == (x, th, u)
-        assert cal.polarity * board == cond(hw.motor_to_board(cal, u))
-        limited += abs(u / cal.amplifier_gain) > spec.electronics.board_command_limit_V
-    assert limited > 0
+    for k, (x, th, u, b) in enumerate(want):
+        assert (d["x"][k], d["theta"][k], d["command_V"][k]) == (x, th, u), k
+        assert d["board_V"][k] == pol * b == board.writes[k + 1], k      # writes[0]: the start's 0 V
+        limited += abs(u / spec.electronics.amplifier_gain) > spec.electronics.board_command_limit_V
+    assert limited > 0                   # the command limit was reached: the comparison covers it
+
+    want = expected()                    # a fresh chain state for the ticker
+    board = _scripted_board(reads)
+    t = Ticker(board, spec, dt, opts)
+    t.start(zero_encoder=False)
+    for k, (x, th, u, b) in enumerate(want):
+        s = t.tick()
+        assert s.ok and (s.x_m, s.theta_rad) == (x, th), k
+        assert _pd(s.x_m, s.theta_rad, ref[k]) + exc[k] == u
+        assert t.send(u, float(ref[k])) == pol * b, k
+    assert t.close() == []
 
 
 def test_the_converters_and_the_encoder_by_closed_form():
