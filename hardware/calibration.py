@@ -13,9 +13,17 @@ are :mod:`ballbeam.models.convert`, shared with the twin.
 - Ball position: ``x = L (c - v / (gain supply))`` (eq. 6.1-6.2 with x from mid-beam; c the
   sensor's mid-beam fraction, ``electronics.sensor_centre_fraction``: 1/2, the BB01's 0).
 - Motor command: the controller's motor voltage (model sign: positive turns theta
-  positive) becomes the board output ``polarity * V / amplifier_gain``; the rig's wiring
-  has ``polarity = -1`` (Table 6.2: positive board volts turn the beam the negative way),
-  so the bridge undoes it here and nowhere else.
+  positive) becomes the board output ``polarity * V / amplifier_gain`` (:func:`motor_to_board`);
+  the rig's wiring has ``polarity = -1`` (Table 6.2: positive board volts turn the beam the
+  negative way). The loop conditions ``V / amplifier_gain`` in the model's sign, as the twin's
+  chain does, and its safety layer writes ``polarity`` times that
+  (:meth:`~ballbeam.hardware.safety.SafetyLayer.send`): the same volts, the condition commuting
+  with the sign exactly.
+
+The period (:mod:`~ballbeam.hardware.period`) calibrates its readings with the twin chain's own
+``calibrate`` step (:attr:`SafetyLayer.steps <ballbeam.hardware.safety.SafetyLayer.steps>`), the
+counts times ``encoder_sign``: the same formula as :func:`counts_to_theta_rad` and
+:func:`volts_to_x_m` here, bit for bit (``tests/test_period.py``).
 """
 
 from __future__ import annotations
