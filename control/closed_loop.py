@@ -16,7 +16,8 @@ Its users: :class:`ClosedLoop` (the 1 kHz twin of :func:`ballbeam.twin.sim.simul
 twin, identification's closed-loop fit) and :func:`ballbeam.twin.batch_loop.run_loop` (Monte Carlo and
 the robustness studies over ``mujoco.batch``). The Gymnasium twins (``gym/_twin.py``) step the same
 chain steps in the same order with the agent's action in the controller's place (the agent acts
-between ``calibrate`` and ``condition``).
+between ``calibrate`` and ``condition``), and so does the rig's period (``hardware/period.py``, the
+board's safety check after ``calibrate`` and its soft start before ``condition``).
 
 :class:`ChainedPlant` is the plant behind the rig's signal chain as a board sees it:
 :meth:`~ChainedPlant.sense` (encoder counts and analog-input volts of the plant's state),

@@ -24,7 +24,7 @@ encoder's zero) is a :class:`ChainState`, floats or arrays.
 
 Three evaluators hold a state, its steps and the noise: :class:`SignalChain` (one rig, noise
 pre-drawn from one seed so a run is reproducible bit for bit: the twin's, the virtual board's),
-:class:`CommandConditioner` (the command path alone: the rig's safety layer) and
+:class:`CommandConditioner` (the command path alone, on floats) and
 :class:`BatchChain` (a batch, noise drawn per period: Monte Carlo, the robustness studies).
 :class:`Chain` says which elements are on.
 """
@@ -223,7 +223,8 @@ def chain_steps(xp, c: ChainConstants, st: ChainState, sensor_gain_factor=1.0) -
     caller's (the nominal sensor's). The constants are read once, here: each step is a closure over
     them, so the 1 kHz loop pays no attribute lookups for them. This is the one place of the chain's
     arithmetic: a new element of the chain goes here (and its numbers into :class:`ChainConstants`),
-    and reaches the twin, the batch studies, the gym and the rig's command path alike.
+    and reaches the twin, the batch studies, the gym and the rig's loop alike (the rig's safety layer
+    holds these steps on floats: :mod:`ballbeam.hardware.safety`).
     """
     L, centre, gain_V = c.length_m, c.sensor_centre, c.sensor_gain_V * sensor_gain_factor
     a_sen, b_sen = c.sensor_alpha, 1.0 - c.sensor_alpha
