@@ -4,6 +4,9 @@ State ``[x, x_dot, theta, theta_dot]``: the ball along the beam from its centre 
 servo's load angle (rad, what the encoder measures); input the motor voltage (V) about the
 voltage ``u0`` that holds the level beam against gravity. The beam angle is ``alpha = n theta``
 with ``n = r_arm / L`` (the lever's kinematics, L sin alpha = r sin theta, to first order).
+The frames are Quanser's (``models.build_lever``): the pivot at the beam's +x end, the arm
+lifting its -x end, positive theta raising it, so the beam's weight turns the servo the negative
+way (to rest at ``THETA_MIN``, config_bb.m:41) and ``u0`` > 0.
 
 :func:`physical_model` is the small-angle Lagrangian of the model that ``build_lever`` generates:
 
@@ -97,13 +100,17 @@ def ee222_model(spec: RigSpec | None = None) -> LeverModel:
 
 
 def hold_voltage_V(spec: RigSpec) -> float:
-    """The voltage that holds the level beam with the ball at its centre (gravity through the link)."""
+    """The voltage that holds the level beam with the ball at its centre (gravity through the link), in the
+    model's sign (positive volts raise theta): positive, the weight pulling the servo the negative way."""
     t = _terms(spec)
     b, la = spec.beam, spec.lever_arm
-    # gravity's torque on the servo, positive theta: beam and ball through the lever, arm and link directly
-    tau = t["g"] * (t["n"] * (b.mass_kg * t["L"] / 2 + t["mb"] * t["L"] / 2)
-                    + la.arm_mass_kg * t["r"] / 2 + la.link_mass_kg * t["r"])
-    return -tau / t["Am"]
+    # the weight's potential energy per radian of theta at level (virtual work): a turn d theta raises the
+    # arm's tip and the beam's -x end by r d theta, so the beam turns by n d theta about its +x pivot, lifting
+    # its COM and the ball at its centre (both L/2 from the pivot) by (L/2) n d theta, the arm's COM by
+    # (r/2) d theta and the link by r d theta; gravity's torque on the servo is minus that, held by Am u0
+    dV_dtheta = t["g"] * (t["n"] * (b.mass_kg * t["L"] / 2 + t["mb"] * t["L"] / 2)
+                          + la.arm_mass_kg * t["r"] / 2 + la.link_mass_kg * t["r"])
+    return dV_dtheta / t["Am"]
 
 
 @dataclass(frozen=True)

@@ -51,37 +51,40 @@
             size="0.275 0.1 0.005" pos="0 0 0.005"/>
       <geom name="pivot_post" class="visual" type="box" material="anodised"
             size="0.005 0.005 0.095"
-            pos="-0.212725 -0.025 0.105"/>
+            pos="0.212725 -0.025 0.105"/>
       <geom name="servo_housing" class="visual" type="cylinder" material="motor_black"
             size="0.02 0.05"
-            pos="0.187325 0.1025 0.1" quat="0.707106781187 0.707106781187 0 0"/>
+            pos="-0.187325 0.1025 0.1" quat="0.707106781187 0.707106781187 0 0"/>
 
-      <!-- the beam, pivoted at its -x end (x = -L/2 = -0.212725); mass 0.3, J about the pivot
+      <!-- the beam, pivoted at its +x end (x = +L/2 = 0.212725) and running towards -x, as Quanser's frames
+           have it (THETA_OFF, config_bb.m:39; ball_and_beam_dynamics.m:19); mass 0.3, J about the pivot
            0.01810077025 (spec), so Iyy about the COM = J - m (L/2)^2 = 0.0045251925625 -->
-      <body name="beam" pos="-0.212725 0 0.2">
-        <inertial pos="0.212725 0 0" mass="0.3" diaginertia="3.125e-05 0.0045251925625 0.0045251925625"/>
+      <body name="beam" pos="0.212725 0 0.2">
+        <inertial pos="-0.212725 0 0" mass="0.3" diaginertia="3.125e-05 0.0045251925625 0.0045251925625"/>
         <joint name="beam_pivot" type="hinge" axis="0 1 0"/>
-        <geom name="bar" class="visual" type="box" material="aluminium" size="0.212725 0.0125 0.0125" pos="0.212725 0 0"/>
+        <geom name="bar" class="visual" type="box" material="aluminium" size="0.212725 0.0125 0.0125" pos="-0.212725 0 0"/>
         <!-- the track: rails of d = 0.003175, the ball's contacts at y = +-sqrt(Rb^2 - a1^2) =
              +-0.003175 on the bar's top face (z = 0.0125); rolling factor 1 + 2/5 (Rb/a1)^2 =
              1.42666666667 -->
-        <geom name="rail_left" class="rail" fromto="0 0.003571875 0.0109629097345 0.42545 0.003571875 0.0109629097345" size="0.0015875"/>
-        <geom name="rail_right" class="rail" fromto="0 -0.003571875 0.0109629097345 0.42545 -0.003571875 0.0109629097345" size="0.0015875"/>
+        <geom name="rail_left" class="rail" fromto="-0.42545 0.003571875 0.0109629097345 0 0.003571875 0.0109629097345" size="0.0015875"/>
+        <geom name="rail_right" class="rail" fromto="-0.42545 -0.003571875 0.0109629097345 0 -0.003571875 0.0109629097345" size="0.0015875"/>
         <!-- invisible V-groove: faces tangent to the ball at its contacts, normals 0.252680255142 rad from vertical -->
-        <geom name="track_contact_left" class="track_contact" size="0.212725 0.0015 0.0005" pos="0.212725 0.0033 0.0120158770817" quat="0.992029696267 0.126004292483 0 0"/>
-        <geom name="track_contact_right" class="track_contact" size="0.212725 0.0015 0.0005" pos="0.212725 -0.0033 0.0120158770817" quat="0.992029696267 -0.126004292483 0 0"/>
-        <geom name="stop_neg" class="stop" size="0.0025 0.0125 0.0223983610621" pos="-0.0025 0 0.0223983610621"/>
-        <geom name="stop_pos" class="stop" size="0.0025 0.0125 0.0223983610621" pos="0.42795 0 0.0223983610621"/>
-        <site name="beam_end" pos="0.42545 0.0425 0" size="0.003" group="5"/>
+        <geom name="track_contact_left" class="track_contact" size="0.212725 0.0015 0.0005" pos="-0.212725 0.0033 0.0120158770817" quat="0.992029696267 0.126004292483 0 0"/>
+        <geom name="track_contact_right" class="track_contact" size="0.212725 0.0015 0.0005" pos="-0.212725 -0.0033 0.0120158770817" quat="0.992029696267 -0.126004292483 0 0"/>
+        <geom name="stop_neg" class="stop" size="0.0025 0.0125 0.0223983610621" pos="-0.42795 0 0.0223983610621"/>
+        <geom name="stop_pos" class="stop" size="0.0025 0.0125 0.0223983610621" pos="0.0025 0 0.0223983610621"/>
+        <!-- where the link joins the beam: its lifted -x end -->
+        <site name="beam_end" pos="-0.42545 0.0425 0" size="0.003" group="5"/>
       </body>
 
-      <!-- the SRV02 output shaft, 0.1 (link) below and r_arm = 0.0254 back from the beam's end;
-           armature Jeq = Kg^2 Jm eta_g + Jg = 0.00177276470297 (config_servo.m:155), damping Beq -->
-      <body name="arm" pos="0.187325 0.0425 0.1">
-        <inertial pos="0.0127 0 0" mass="0.005" diaginertia="1e-09 1.07526666667e-06 1.07526666667e-06"/>
+      <!-- the SRV02 output shaft, 0.1 (link) below the beam's -x end and r_arm = 0.0254 towards the
+           pivot; the arm points -x, so positive theta raises its tip; armature Jeq = Kg^2 Jm eta_g + Jg =
+           0.00177276470297 (config_servo.m:155), damping Beq -->
+      <body name="arm" pos="-0.187325 0.0425 0.1">
+        <inertial pos="-0.0127 0 0" mass="0.005" diaginertia="1e-09 1.07526666667e-06 1.07526666667e-06"/>
         <joint name="servo" type="hinge" axis="0 1 0" armature="0.00177276470297" damping="0.015" frictionloss="0"/>
-        <geom name="arm" class="lever" fromto="0 0 0 0.0254 0 0"/>
-        <body name="link" pos="0.0254 0 0">
+        <geom name="arm" class="lever" fromto="0 0 0 -0.0254 0 0"/>
+        <body name="link" pos="-0.0254 0 0">
           <inertial pos="0 0 0.05" mass="0.005"
                     diaginertia="4.16666666667e-06 4.16666666667e-06 1e-09"/>
           <joint name="link_pivot" type="hinge" axis="0 1 0"/>
@@ -102,7 +105,7 @@
   </worldbody>
 
   <equality>
-    <!-- closes the loop: the link's top on the beam's end (world x = L/2, z = pivot height at theta = 0) -->
+    <!-- closes the loop: the link's top on the beam's lifted end (world x = -L/2, z = pivot height at theta = 0) -->
     <connect name="link_to_beam" class="bb01" body1="link" body2="beam" anchor="0 0 0.1"/>
   </equality>
 
@@ -123,7 +126,7 @@
     <jointvel name="servo_rate" joint="servo"/>
     <jointpos name="beam_angle" joint="beam_pivot"/>
     <jointvel name="beam_rate" joint="beam_pivot"/>
-    <!-- the ball's centre in the beam's frame: [0] is the distance from the pivot along the beam -->
+    <!-- the ball's centre in the beam's frame: [0] is x - L/2, along the beam from the pivot (negative on the beam) -->
     <framepos name="ball_position" objtype="body" objname="ball" reftype="body" refname="beam"/>
     <jointactuatorfrc name="motor_torque" joint="servo"/>
   </sensor>

@@ -1,15 +1,26 @@
 """Generate the MJCF model of a lever-arm rig (``layout = "lever_arm"``, Quanser's BB01 on an SRV02).
 
 :func:`build_lever_mjcf` is what :func:`ballbeam.models.build.build_mjcf` returns for such a spec.
-The layout: the beam is pivoted at its -x end; a servo arm of radius ``lever_arm.arm_radius_m``
-on the SRV02's output gear lifts its +x end through a coupling link; the loop servo -> arm ->
-link -> beam is closed by a ``connect`` equality. Frames: world x along the level beam, z up,
-every hinge axis +y; a positive rotation about +y sends +x down, so a positive servo angle
-theta lowers the arm's tip, the link and the beam's +x end (beam angle alpha > 0), and gravity
-rolls the ball towards +x. ``L sin(alpha) = r sin(theta)`` to first order in the link's tilt.
+The frames are Quanser's measured ones, so that a controller, its polarity, the encoder's zero and
+the sensor's calibration hold on the model as on a real BB01:
+
+- world x along the level beam, z up, every hinge axis +y; a positive rotation about +y sends +x
+  down and -x up;
+- the beam is pivoted at its +x end (x = +L/2); a servo arm of radius ``lever_arm.arm_radius_m`` on
+  the SRV02's output gear lifts its -x end through a coupling link; the loop servo -> arm -> link ->
+  beam is closed by a ``connect`` equality;
+- the arm points from the servo's shaft towards -x, so a positive servo angle theta raises the arm's
+  tip, the link and the beam's -x end: the beam angle alpha > 0 and gravity rolls the ball towards +x,
+  as EE222's model has it (ball_and_beam_dynamics.m:19, ``x'' = a sin(theta) - ...`` with
+  ``a = 5 g r_arm / (7 L) > 0``; its ``-b theta'^2 cos^2`` term is the centrifugal pull away from a
+  pivot at +L/2). ``L sin(alpha) = r sin(theta)`` to first order in the link's tilt;
+- gravity turns the servo the negative way, to rest at and beyond Quanser's ``THETA_MIN`` = -56 deg
+  (config_bb.m:41, ``THETA_OFF`` = -56 deg at :39, the angle at rest where the encoder is zeroed):
+  the beam's -x end low, the ball at the -x end, where the sensor reads ``x = K_BS V`` with
+  ``K_BS = -L/10`` (config_bb.m:45), positive volts.
 
 The ball's position ``x`` is measured along the beam from its centre (the sensor's zero,
-config_bb.m:45), so the pivot is at x = -L/2. Numbers and sources: models/README.md, "BB01".
+config_bb.m:45), so the pivot is at x = +L/2. Numbers and sources: models/README.md, "BB01".
 """
 
 from __future__ import annotations
@@ -28,11 +39,16 @@ EQUALITY_SOLREF = (0.002, 1.0)
 
 
 class LeverGeometry:
-    """Lengths of the lever-arm model from a spec (m): beam frame has its origin on the pivot axis."""
+    """Lengths of the lever-arm model from a spec (m): the beam's frame has its origin on the pivot axis,
+    world x of the pivot ``pivot_x`` = +L/2; the beam runs from there towards -x (its centre at
+    ``centre_x`` = -L/2 and its lifted end at ``end_x`` = -L in the beam's frame)."""
 
     def __init__(self, spec: RigSpec):
         b, ball, la, st = spec.beam, spec.ball, spec.lever_arm, spec.structure
         self.length = b.length_m
+        self.pivot_x = self.length / 2                       # world x of the pivot: the beam's +x end
+        self.centre_x = -self.length / 2                     # the beam's centre in its frame (x = 0, the sensor's zero)
+        self.end_x = -self.length                            # the lifted end in the beam's frame (world x = -L/2)
         self.bar_half_height = b.channel_height_m / 2
         self.contact_y = spec.rail_half_spacing_m            # sqrt(Rb^2 - a1^2)
         self.contact_z = self.bar_half_height                # the track's contact plane: the bar's top face
@@ -46,8 +62,9 @@ class LeverGeometry:
         self.lever_y = b.channel_width_m / 2 + st.shaft_length_m   # lateral plane of arm and link
         self.arm = la.arm_radius_m
         self.link = la.link_length_m
-        # servo axis: below the beam's +x end by the link's length, back by the arm's radius
-        self.servo_x = self.length / 2 - self.arm
+        # servo axis: below the beam's lifted -x end by the link's length, towards the pivot by the arm's
+        # radius (the arm points from the shaft towards -x, its tip under the beam's end at theta = 0)
+        self.servo_x = self.pivot_x + self.end_x + self.arm
         self.servo_z = self.pivot_height - self.link
 
     @property
@@ -61,15 +78,19 @@ def lever_geometry(spec: RigSpec) -> LeverGeometry:
 
 def beam_angle_rad(geo: LeverGeometry, theta_rad: float) -> float:
     """The beam angle alpha (rad) the closed linkage gives at servo angle ``theta_rad``, in closed form (no
-    MuJoCo): the link's two ends, the arm's tip ``T`` and the beam's end ``E(alpha)`` at ``L`` from the pivot
-    ``P``, are ``link`` apart, ``|P - T + L (cos a, -sin a)| = link``, i.e. ``Dx cos a - Dz sin a = k`` with
-    ``D = P - T``, ``k = (link^2 - |D|^2 - L^2) / (2 L)``; the branch through alpha = 0 at theta = 0.
+    MuJoCo). A turn by ``a`` about +y takes (x, z) to (x cos a + z sin a, -x sin a + z cos a), so the arm's tip
+    (the arm pointing -x) is ``T = S + r (-cos theta, sin theta)`` from the servo's shaft ``S``, and the beam's
+    lifted end ``E = P + L (-cos a, sin a)`` from the pivot ``P``. The link joins them: ``|E - T| = link``, i.e.
+    ``|D - L (cos a, -sin a)| = link`` with ``D = P - T``, i.e. ``Dx cos a - Dz sin a = k``,
+    ``k = (|D|^2 + L^2 - link^2) / (2 L)``; with ``Dx cos a - Dz sin a = |D| cos(a + atan2(Dz, Dx))``,
+    ``a = -atan2(Dz, Dx) +- acos(k / |D|)``: the branch through alpha = 0 at theta = 0 (there D = (L, link)
+    and k = L, so the + root of ``acos(L / |D|) = atan2(link, L)``).
     What a rig's log derives its ``alpha`` from (the SRV02's encoder measures theta only)."""
     c, s = math.cos(theta_rad), math.sin(theta_rad)
-    tx, tz = geo.servo_x + geo.arm * c, geo.servo_z - geo.arm * s
-    dx, dz = -geo.length / 2 - tx, geo.pivot_height - tz
+    tx, tz = geo.servo_x - geo.arm * c, geo.servo_z + geo.arm * s
+    dx, dz = geo.pivot_x - tx, geo.pivot_height - tz
     d = geo.length
-    k = (geo.link ** 2 - dx * dx - dz * dz - d * d) / (2 * d)
+    k = (dx * dx + dz * dz + d * d - geo.link ** 2) / (2 * d)
     r = math.hypot(dx, dz)
     a = math.acos(max(-1.0, min(1.0, k / r))) - math.atan2(dz, dx)
     return math.remainder(a, 2 * math.pi)
@@ -128,14 +149,16 @@ def build_lever_mjcf(spec: RigSpec, *, friction: bool = True, inductance: bool =
     y = geo.lever_y
     arm_inertia = la.arm_mass_kg * geo.arm ** 2 / 3
 
+    xc, xe = geo.centre_x, geo.end_x           # the beam's centre and lifted end in its frame (-L/2, -L)
+
     def face(side: int) -> str:
-        return contact_face("track_contact", side, phi, geo.contact_y, geo.contact_z, x=L / 2, half_length=L / 2,
+        return contact_face("track_contact", side, phi, geo.contact_y, geo.contact_z, x=xc, half_length=L / 2,
                             thickness=face_t, width=face_w)
 
     def rail(side: int) -> str:
         name = "rail_left" if side > 0 else "rail_right"
         yy = side * geo.rail_y
-        return (f'<geom name="{name}" class="rail" fromto="{_v(0, yy, geo.rail_z, L, yy, geo.rail_z)}" '
+        return (f'<geom name="{name}" class="rail" fromto="{_v(xe, yy, geo.rail_z, 0, yy, geo.rail_z)}" '
                 f'size="{_g(geo.rail_radius)}"/>')
 
     stop_hz = (geo.ball_z + b.stop_height_m) / 2
@@ -181,17 +204,18 @@ def build_lever_mjcf(spec: RigSpec, *, friction: bool = True, inductance: bool =
             size="{_v(st.base_length_m / 2, st.base_width_m / 2, st.base_thickness_m / 2)}" pos="{_v(0, 0, st.base_thickness_m / 2)}"/>
       <geom name="pivot_post" class="visual" type="box" material="anodised"
             size="{_v(st.support_thickness_m / 2, st.support_thickness_m / 2, (H - st.base_thickness_m) / 2)}"
-            pos="{_v(-L / 2, -w, (H + st.base_thickness_m) / 2)}"/>
+            pos="{_v(geo.pivot_x, -w, (H + st.base_thickness_m) / 2)}"/>
       <geom name="servo_housing" class="visual" type="cylinder" material="motor_black"
             size="{_v(st.motor_diameter_m / 2, st.motor_length_m / 2)}"
             pos="{_v(geo.servo_x, y + 0.01 + st.motor_length_m / 2, geo.servo_z)}" quat="{_quat_x(math.pi / 2)}"/>
 
-      <!-- the beam, pivoted at its -x end (x = -L/2 = {_g(-L / 2)}); mass {_g(b.mass_kg)}, J about the pivot
+      <!-- the beam, pivoted at its +x end (x = +L/2 = {_g(geo.pivot_x)}) and running towards -x, as Quanser's frames
+           have it (THETA_OFF, config_bb.m:39; ball_and_beam_dynamics.m:19); mass {_g(b.mass_kg)}, J about the pivot
            {_g(b.inertia_kg_m2)} (spec), so Iyy about the COM = J - m (L/2)^2 = {_g(iyy_com)} -->
-      <body name="beam" pos="{_v(-L / 2, 0, H)}">
-        <inertial pos="{_v(L / 2, 0, 0)}" mass="{_g(b.mass_kg)}" diaginertia="{_v(ixx, iyy_com, iyy_com)}"/>
+      <body name="beam" pos="{_v(geo.pivot_x, 0, H)}">
+        <inertial pos="{_v(xc, 0, 0)}" mass="{_g(b.mass_kg)}" diaginertia="{_v(ixx, iyy_com, iyy_com)}"/>
         <joint name="beam_pivot" type="hinge" axis="0 1 0"/>
-        <geom name="bar" class="visual" type="box" material="aluminium" size="{_v(L / 2, w / 2, h / 2)}" pos="{_v(L / 2, 0, 0)}"/>
+        <geom name="bar" class="visual" type="box" material="aluminium" size="{_v(L / 2, w / 2, h / 2)}" pos="{_v(xc, 0, 0)}"/>
         <!-- the track: rails of d = {_g(b.rail_diameter_m)}, the ball's contacts at y = +-sqrt(Rb^2 - a1^2) =
              +-{_g(geo.contact_y)} on the bar's top face (z = {_g(geo.contact_z)}); rolling factor 1 + 2/5 (Rb/a1)^2 =
              {_g(spec.rolling_factor)} -->
@@ -200,18 +224,20 @@ def build_lever_mjcf(spec: RigSpec, *, friction: bool = True, inductance: bool =
         <!-- invisible V-groove: faces tangent to the ball at its contacts, normals {_g(phi)} rad from vertical -->
         {face(1)}
         {face(-1)}
-        <geom name="stop_neg" class="stop" size="{_v(stop_t / 2, w / 2, stop_hz)}" pos="{_v(-stop_t / 2, 0, stop_hz)}"/>
-        <geom name="stop_pos" class="stop" size="{_v(stop_t / 2, w / 2, stop_hz)}" pos="{_v(L + stop_t / 2, 0, stop_hz)}"/>
-        <site name="beam_end" pos="{_v(L, y, 0)}" size="0.003" group="5"/>
+        <geom name="stop_neg" class="stop" size="{_v(stop_t / 2, w / 2, stop_hz)}" pos="{_v(xe - stop_t / 2, 0, stop_hz)}"/>
+        <geom name="stop_pos" class="stop" size="{_v(stop_t / 2, w / 2, stop_hz)}" pos="{_v(stop_t / 2, 0, stop_hz)}"/>
+        <!-- where the link joins the beam: its lifted -x end -->
+        <site name="beam_end" pos="{_v(xe, y, 0)}" size="0.003" group="5"/>
       </body>
 
-      <!-- the SRV02 output shaft, {_g(geo.link)} (link) below and r_arm = {_g(geo.arm)} back from the beam's end;
-           armature Jeq = Kg^2 Jm eta_g + Jg = {_g(sc['Jeq'])} (config_servo.m:155), damping Beq -->
+      <!-- the SRV02 output shaft, {_g(geo.link)} (link) below the beam's -x end and r_arm = {_g(geo.arm)} towards the
+           pivot; the arm points -x, so positive theta raises its tip; armature Jeq = Kg^2 Jm eta_g + Jg =
+           {_g(sc['Jeq'])} (config_servo.m:155), damping Beq -->
       <body name="arm" pos="{_v(geo.servo_x, y, geo.servo_z)}">
-        <inertial pos="{_v(geo.arm / 2, 0, 0)}" mass="{_g(la.arm_mass_kg)}" diaginertia="{_v(1e-9, arm_inertia, arm_inertia)}"/>
+        <inertial pos="{_v(-geo.arm / 2, 0, 0)}" mass="{_g(la.arm_mass_kg)}" diaginertia="{_v(1e-9, arm_inertia, arm_inertia)}"/>
         <joint name="servo" type="hinge" axis="0 1 0" armature="{_g(sc['Jeq'])}" damping="{_g(damping)}" frictionloss="{_g(frictionloss)}"/>
-        <geom name="arm" class="lever" fromto="{_v(0, 0, 0, geo.arm, 0, 0)}"/>
-        <body name="link" pos="{_v(geo.arm, 0, 0)}">
+        <geom name="arm" class="lever" fromto="{_v(0, 0, 0, -geo.arm, 0, 0)}"/>
+        <body name="link" pos="{_v(-geo.arm, 0, 0)}">
           <inertial pos="{_v(0, 0, geo.link / 2)}" mass="{_g(la.link_mass_kg)}"
                     diaginertia="{_v(la.link_mass_kg * geo.link ** 2 / 12, la.link_mass_kg * geo.link ** 2 / 12, 1e-9)}"/>
           <joint name="link_pivot" type="hinge" axis="0 1 0"/>
@@ -232,7 +258,7 @@ def build_lever_mjcf(spec: RigSpec, *, friction: bool = True, inductance: bool =
   </worldbody>
 
   <equality>
-    <!-- closes the loop: the link's top on the beam's end (world x = L/2, z = pivot height at theta = 0) -->
+    <!-- closes the loop: the link's top on the beam's lifted end (world x = -L/2, z = pivot height at theta = 0) -->
     <connect name="link_to_beam" class="bb01" body1="link" body2="beam" anchor="{_v(0, 0, geo.link)}"/>
   </equality>
 
@@ -253,7 +279,7 @@ def build_lever_mjcf(spec: RigSpec, *, friction: bool = True, inductance: bool =
     <jointvel name="servo_rate" joint="servo"/>
     <jointpos name="beam_angle" joint="beam_pivot"/>
     <jointvel name="beam_rate" joint="beam_pivot"/>
-    <!-- the ball's centre in the beam's frame: [0] is the distance from the pivot along the beam -->
+    <!-- the ball's centre in the beam's frame: [0] is x - L/2, along the beam from the pivot (negative on the beam) -->
     <framepos name="ball_position" objtype="body" objname="ball" reftype="body" refname="beam"/>
     <jointactuatorfrc name="motor_torque" joint="servo"/>
   </sensor>

@@ -2,7 +2,10 @@
 
 The rig's state is ``[x, x_dot, theta, theta_dot]``: the ball along the beam from its centre,
 and the servo's load angle (what the encoder measures); the beam angle ``alpha`` follows from
-the closed linkage (:func:`solve_linkage`). All lengths are read back from the compiled model.
+the closed linkage (:func:`solve_linkage`). All lengths are read back from the compiled model,
+with their signs: in Quanser's frames (``models.build_lever``) the pivot is at the beam's +x end,
+so in the beam's frame its centre is at ``centre_x_m`` = -L/2 and the link's joint at
+``beam_end_x_m`` = -L, and the arm's tip at ``arm_tip_x_m`` = -r_arm from the servo's shaft.
 """
 
 from __future__ import annotations
@@ -48,9 +51,10 @@ class LeverIndices:
     stop_geoms: tuple[int, int]
     pivot: np.ndarray        # world (x, z) of the beam's pivot
     servo_axis: np.ndarray   # world (x, z) of the servo's shaft
-    arm_m: float
+    arm_tip_x_m: float       # the arm's tip (the link's joint) in the arm's frame, along x: -r_arm
     link_m: float
-    beam_end_m: float        # pivot to the link's joint on the beam
+    beam_end_x_m: float      # the link's joint on the beam, in the beam's frame (from the pivot) along x: -L
+    centre_x_m: float        # the beam's centre (the ball's x = 0) in the beam's frame along x: -L/2
     half_length_m: float
 
     @property
@@ -85,9 +89,9 @@ def lever_indices(model: mujoco.MjModel) -> LeverIndices:
         ball_body=bid("ball"), beam_body=beam,
         actuator=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, "motor"),
         ball_geom=gid("ball"), stop_geoms=(gid("stop_pos"), gid("stop_neg")),
-        pivot=pivot, servo_axis=axis, arm_m=float(model.body_pos[link][0]),
+        pivot=pivot, servo_axis=axis, arm_tip_x_m=float(model.body_pos[link][0]),
         link_m=float(model.site_pos[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "link_top")][2]),
-        beam_end_m=float(end), half_length_m=float(model.geom_size[bar][0]),
+        beam_end_x_m=float(end), centre_x_m=float(model.geom_pos[bar][0]), half_length_m=float(model.geom_size[bar][0]),
     )
 
 
@@ -98,20 +102,22 @@ def _rot(a, x, z):
 
 
 def solve_linkage(ix: LeverIndices, theta: float) -> tuple[float, float]:
-    """(alpha, link angle relative to the arm) that close the loop at servo angle ``theta`` (exact)."""
-    tx, tz = _rot(theta, ix.arm_m, 0.0)
+    """(alpha, link angle relative to the arm) that close the loop at servo angle ``theta`` (exact): the arm's
+    tip and the beam's end, each turned about its axis from its compiled position (signed lengths, so the
+    first-order start ``asin(r sin theta / L)`` holds whichever end the pivot is at)."""
+    tx, tz = _rot(theta, ix.arm_tip_x_m, 0.0)
     tip = ix.servo_axis + np.array([tx, tz])
-    alpha = math.asin(max(-1.0, min(1.0, ix.arm_m * math.sin(theta) / ix.beam_end_m)))
+    alpha = math.asin(max(-1.0, min(1.0, ix.arm_tip_x_m * math.sin(theta) / ix.beam_end_x_m)))
     for _ in range(50):            # Newton on |end(alpha) - tip| = link
-        ex, ez = _rot(alpha, ix.beam_end_m, 0.0)
+        ex, ez = _rot(alpha, ix.beam_end_x_m, 0.0)
         d = ix.pivot + np.array([ex, ez]) - tip
         f = d @ d - ix.link_m ** 2
-        dd = np.array([-ix.beam_end_m * math.sin(alpha), -ix.beam_end_m * math.cos(alpha)])
+        dd = np.array([-ix.beam_end_x_m * math.sin(alpha), -ix.beam_end_x_m * math.cos(alpha)])
         step = f / (2 * d @ dd)
         alpha -= step
         if abs(step) < 1e-15:
             break
-    ex, ez = _rot(alpha, ix.beam_end_m, 0.0)
+    ex, ez = _rot(alpha, ix.beam_end_x_m, 0.0)
     d = ix.pivot + np.array([ex, ez]) - tip
     # link's z axis turned by theta + phi is d / |d|: (sin(theta+phi), cos(theta+phi))
     phi = math.atan2(d[0], d[1]) - theta
@@ -132,7 +138,7 @@ def place(model, data, ix: LeverIndices, x: float, theta: float, x_dot: float = 
     alpha_dot = da * theta_dot
     data.qvel[ix.servo_dof], data.qvel[ix.beam_dof], data.qvel[ix.link_dof] = theta_dot, alpha_dot, dp * theta_dot
     geo_z = float(model.body_pos[ix.ball_body][2]) - (ix.pivot[1])      # ball centre above the pivot axis
-    s, z = x + ix.half_length_m, geo_z - sink_m
+    s, z = x + ix.centre_x_m, geo_z - sink_m       # the ball's centre in the beam's frame
     bx, bz = _rot(alpha, s, z)
     q[ix.ball_qpos:ix.ball_qpos + 3] = (ix.pivot[0] + bx, 0.0, ix.pivot[1] + bz)
     q[ix.ball_qpos + 3:ix.ball_qpos + 7] = (1.0, 0.0, 0.0, 0.0)
@@ -161,7 +167,8 @@ def _contact_depth(model, ix) -> float:
 
 def true_state(qpos, ix: LeverIndices, xp=np):
     """(ball position from the beam's centre m, servo angle rad, beam angle alpha rad) from ``qpos`` of
-    shape (..., nq): ``models.model.ball_x_m`` about the beam's pivot, less the half length.
+    shape (..., nq): ``models.model.ball_x_m`` about the beam's pivot (the ball in the beam's frame), less the
+    centre's place there (``centre_x_m``).
 
     ``xp`` is ``math`` for one rig's floats or ``numpy`` for a batch's arrays (``qpos`` (nsim, nq))."""
     from .model import ball_x_m
@@ -169,7 +176,7 @@ def true_state(qpos, ix: LeverIndices, xp=np):
     q = qpos
     alpha = q[..., ix.beam_qpos]
     bq = ix.ball_qpos
-    x = ball_x_m(alpha, q[..., bq], q[..., bq + 2], (ix.pivot[0], 0.0, ix.pivot[1]), xp) - ix.half_length_m
+    x = ball_x_m(alpha, q[..., bq], q[..., bq + 2], (ix.pivot[0], 0.0, ix.pivot[1]), xp) - ix.centre_x_m
     return x, q[..., ix.servo_qpos], alpha
 
 

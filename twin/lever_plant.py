@@ -23,9 +23,10 @@ __all__ = ["LeverPlant", "end_stop_x_m"]
 
 def end_stop_x_m(model, ix) -> float:
     """The ball position (m from the beam's centre) at which the ball counts as at an end stop: its
-    centre within 1 mm of touching the stop's face (this plant's and the batched lever rig's)."""
+    centre within 1 mm of touching the stop's face (this plant's and the batched lever rig's): the +x stop's
+    inner face in the beam's frame, less the centre's place there (the stops are symmetric about it)."""
     g = ix.stop_geoms[0]
-    return float(model.geom_pos[g, 0] - model.geom_size[g, 0]) - ix.half_length_m \
+    return float(model.geom_pos[g, 0] - model.geom_size[g, 0]) - ix.centre_x_m \
         - float(model.geom_size[ix.ball_geom, 0]) - 1e-3
 
 

@@ -132,12 +132,13 @@ class Poser:
             mm.place_ball(self.model, data, x_m, theta_rad, voltage_V=float(np.clip(voltage_V, -1e3, 1e3)),
                           sink_m=self._sink)
         if math.isfinite(reference_m) and self.lever is not None:
-            # the beam's frame is at its pivot, the -x end: the marker 2 cm over the ball's centre line
+            # the beam's frame is at its pivot (the +x end, its centre at centre_x_m): the marker 2 cm over the
+            # ball's centre line
             body = mj.mj_name2id(self.model, mj.mjtObj.mjOBJ_BODY, "reference")
             rot = data.xmat[ix.beam_body].reshape(3, 3)
             z0 = float(self.model.body_pos[ix.ball_body][2]) - float(ix.pivot[1])
             data.mocap_pos[self.model.body_mocapid[body]] = data.xpos[ix.beam_body] + rot @ np.array(
-                [reference_m + ix.half_length_m, 0.0, z0 + 0.02])
+                [reference_m + ix.centre_x_m, 0.0, z0 + 0.02])
         elif math.isfinite(reference_m):
             mm.set_reference_marker(self.model, data, reference_m)
         else:   # no reference: park the marker out of sight, under the floor
