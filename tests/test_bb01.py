@@ -331,3 +331,96 @@ def test_render_bb01_poses_the_linkage(tmp_path, capsys):
         alpha, _ = lm.solve_linkage(lm_ix, 0.3)
         assert d.qpos[lm_ix.beam_qpos] == pytest.approx(alpha)
         assert lm.state5(model, d, lm_ix)[0] == pytest.approx(0.05, abs=1e-4)
+
+
+# --- Quanser's measured frames: the weight, the rest and the ball at rest (docs/bb01.md, "Frames") ---------
+def _reduced_forces(m, d, ix, x, th, voltage=0.0):
+    """(T, T^T qfrc_actuator, T^T -qfrc_bias) at (x, theta) at rest: MuJoCo's generalised forces in (x, theta)
+    through the closed linkage and the rolling kinematics (T = dq/d(x, theta) from place())."""
+    T = np.zeros((m.nv, 2))
+    lm.place(m, d, ix, x, th, x_dot=1.0)
+    T[:, 0] = d.qvel
+    lm.place(m, d, ix, x, th, theta_dot=1.0)
+    T[:, 1] = d.qvel
+    lm.place(m, d, ix, x, th, voltage=voltage)
+    return T, T.T @ d.qfrc_actuator, T.T @ (-d.qfrc_bias)
+
+
+def test_hold_voltage_is_positive_and_the_compiled_models_held_torque(bb01):
+    """In Quanser's frames the beam's weight turns the servo the negative way (its rest is THETA_MIN = -56 deg,
+    config_bb.m:39-41, and x'' = a sin(theta) with a > 0, ball_and_beam_dynamics.m:19): the level beam needs
+    positive volts, and hold_voltage_V is the compiled model's own gravity torque through the linkage
+    (qfrc_bias) over its own stall torque per volt (the dcmotor's qfrc_actuator at 1 V, at rest)."""
+    m = lm.load_lever_model(bb01, friction=False)
+    ix = lm.lever_indices(m)
+    d = mujoco.MjData(m)
+    hold = la.hold_voltage_V(bb01)
+    assert hold > 0
+    _, act, grav = _reduced_forces(m, d, ix, 0.0, 0.0, voltage=1.0)
+    am = act[1]                                   # N m per volt at the servo, read back from the compiled dcmotor
+    assert act[0] == 0.0
+    from ballbeam.models.build_lever import servo_constants
+    assert am == pytest.approx(servo_constants(bb01)["Am"], rel=1e-9)   # eta_g eta_m kt Kg / Rm, d_model_param.m
+    assert grav[1] < 0                            # the weight pulls theta negative, towards THETA_MIN
+    assert hold == pytest.approx(-grav[1] / am, rel=1e-8)            # measured 5e-10
+    # held: at u0 the net torque on the servo is nil (the ball at the centre feels no force along the level beam)
+    _, act0, grav0 = _reduced_forces(m, d, ix, 0.0, 0.0, voltage=hold)
+    assert abs(act0[1] + grav0[1]) < 1e-8 * abs(grav0[1]) and abs(grav0[0]) < 1e-9
+
+
+def _weight_potential_J(spec, theta_rad, x_m):
+    """The weight's potential energy (J, up to a constant) at servo angle theta with the ball at x, from the
+    closed-form linkage (models.build_lever.beam_angle_rad) and the spec's masses, no MuJoCo: a turn by a about
+    +y takes (x, z) to (x cos a + z sin a, -x sin a + z cos a); the pivot at +L/2, the beam and arm towards -x."""
+    from ballbeam.models.build_lever import beam_angle_rad, lever_geometry
+    geo = lever_geometry(spec)
+    L, H, r = geo.length, geo.pivot_height, geo.arm
+    a = beam_angle_rad(geo, theta_rad)
+    tip_z = geo.servo_z + r * math.sin(theta_rad)
+    end_z = H + L * math.sin(a)                           # the beam's -x end, L from the pivot
+    s = x_m - L / 2                                       # the ball's centre along the beam from the pivot
+    z = {"beam": H + L / 2 * math.sin(a), "ball": H - s * math.sin(a) + geo.ball_z * math.cos(a),
+         "arm": geo.servo_z + r / 2 * math.sin(theta_rad), "link": (tip_z + end_z) / 2}
+    mass = {"beam": spec.beam.mass_kg, "ball": spec.ball.mass_kg, "arm": spec.lever_arm.arm_mass_kg,
+            "link": spec.lever_arm.link_mass_kg}
+    return spec.environment.gravity_m_s2 * sum(mass[k] * z[k] for k in z)
+
+
+def test_at_0v_the_twin_rests_on_quanser_s_negative_side_with_the_ball_at_the_minus_x_end(bb01):
+    """Released level at 0 V, the twin does what Quanser's frames say a BB01 at rest does: the servo settles at or
+    beyond THETA_MIN = -56 deg (config_bb.m:41; THETA_OFF = -56 deg, :39, is where the encoder is zeroed at rest;
+    the model has no stop there, so it turns on to where the weight's potential is least, closed form), and the
+    ball rolls towards -x, to the -x stop at x = -(L/2 - Rb), where the sensor reads x / K_BS = +4.70 V with
+    K_BS = -L/10 m/V (config_bb.m:45): tests/test_bb01_rig.py's ball at rest on a Quanser rig."""
+    from scipy.optimize import minimize_scalar
+    from ballbeam.models.chain import IDEAL, ChainConstants, SignalChain
+    from ballbeam.twin.lever_plant import LeverPlant
+    p = LeverPlant(bb01, 0.01)
+    p.reset(0.0, 0.0)
+    xs, ths = [], []
+    for _ in range(2000):                          # 20 s
+        x, th = p.step(0.0)
+        xs.append(x)
+        ths.append(th)
+    # the servo falls from the first period; the ball, after 20 um the other way as the beam starts to turn
+    # (the ball row's c1 n theta'' term), rolls to -x
+    assert ths[0] < 0 and max(xs) < 1e-4 and xs[100] < -1e-3
+    assert not np.any(p.data.warning.number)
+    L, rb = bb01.beam.length_m, bb01.ball.radius_m
+    x_rest = -(L / 2 - rb)
+    assert x == pytest.approx(x_rest, abs=2e-6)           # pressed 0.3 um into the stop
+    theta_min = -bb01.lever_arm.servo_angle_limit_rad
+    assert math.degrees(theta_min) == pytest.approx(-56.0) and bb01.electronics.encoder_zero_angle_rad == theta_min
+    assert th <= theta_min
+    best = minimize_scalar(lambda t: _weight_potential_J(bb01, t, x_rest), bounds=(-math.pi, 0.0), method="bounded",
+                           options={"xatol": 1e-9})
+    assert math.degrees(th) == pytest.approx(math.degrees(best.x), abs=0.02)    # -108.52 deg; measured 0.004
+    assert abs(p.full_state()[3]) < 2e-4                                         # settled: 5e-5 rad/s left
+    # the sensor: x = K_BS V, K_BS = -L/10 m/V
+    c = ChainConstants.from_spec(bb01, 0.01, IDEAL)
+    sc = SignalChain.from_constants(c, 4)
+    sc.reset(x)
+    counts, volts = sc.sense(x, th)
+    k_bs = -L / 10
+    assert volts == pytest.approx(x / k_bs, abs=1e-12) and volts == pytest.approx((L / 2 - rb) / (L / 10), abs=5e-5)
+    assert volts == pytest.approx(4.70, abs=0.005) and c.calibrate(counts, volts)[0] == pytest.approx(x, abs=1e-12)

@@ -40,8 +40,9 @@ def bb01():
 #: 1.529 x 0.01 x 4096 / (2 pi) = 9.97 encoder counts per volt per sample; negative: positive DAC volts turn
 #: theta the negative way (Quanser's wiring, polarity -1)
 SERVO_COUNTS_PER_V = -1.529 * 0.01 * 4096 / (2 * math.pi)
-#: the DAC volts that hold the level beam: the model's 0.37 V at the motor (docs/bb01.md), with the weight
-#: pulling the servo back to rest, arm down, where Quanser zeroes the encoder (THETA_OFF, theta -56 deg)
+#: the DAC volts that hold the level beam: the model's +0.37 V at the motor (docs/bb01.md) through the polarity
+#: -1, with the weight pulling the servo back to rest, arm down, where Quanser zeroes the encoder (THETA_OFF,
+#: theta -56 deg)
 HOLD_BOARD_V = -0.37
 #: the ball at rest at the low end: x = K_BS V = -L/10 x 4.7 V = -0.20 m (config_bb.m:45), beyond the 0.19 m
 BALL_AT_END_V = 4.7
@@ -275,11 +276,44 @@ def test_closed_form_beam_angle_is_the_models_linkage():
     for th in np.linspace(-lim, lim, 15):
         assert beam_angle_rad(geo, th) == pytest.approx(lm.solve_linkage(ix, th)[0], abs=1e-12)
     assert beam_angle_rad(geo, 0.0) == pytest.approx(0.0, abs=1e-15)
-    # the spec's beam limit is the modelled linkage's at the servo limit, the larger of its two ends (+0.0509
-    # rad at +56 deg, -0.0482 at -56: the link tilts), not the first-order asin(r sin(56 deg) / L) = 0.0495
+    # the spec's beam limit is the modelled linkage's at the servo limit, the larger of its two ends (+0.0482
+    # rad at +56 deg, -0.0509 at -56: the link tilts), not the first-order asin(r sin(56 deg) / L) = 0.0495
     ends = [beam_angle_rad(geo, th) for th in (lim, -lim)]
     assert bb.limits.beam_angle_rad == pytest.approx(max(abs(a) for a in ends), rel=1e-12)
     assert ends[0] > 0 > ends[1] and abs(ends[0]) != pytest.approx(abs(ends[1]), rel=0.02)
+
+
+def test_the_sign_check_on_the_virtual_bb01_sees_the_twins_servo_under_quanser_s_weight(bb01):
+    """hardware/signcheck.py on the virtual BB01 (the twin, through the board's polarity and encoder) passes, and
+    each half of its pulse moves theta as the analytic servo (control.lever_arm.physical_model at the loop's
+    period, zero-order hold) does under the pulse and the beam's weight, the weight pulling towards Quanser's
+    rest (THETA_OFF = -56 deg, config_bb.m:39: the magnitude of hold_voltage_V, the sign of THETA_OFF): it slows
+    the positive half (1.39 deg) and drives the negative one (-1.14 deg). A twin whose weight pulled the other
+    way would rise 3.3 deg, then on by 1.9 deg under the negative half."""
+    import control as ct
+    from ballbeam.control import lever_arm as la
+    from ballbeam.hardware.signcheck import PULSE_FRACTION, PULSE_S, sign_check
+    dt = 1.0 / bb01.sampling.control_rate_Hz
+    b = open_board("virtual", bb01, dt_s=dt, plant="twin")
+    b.open()
+    try:
+        sc = sign_check(b, bb01, dt, LoopOptions(realtime=False))
+    finally:
+        b.close()
+    assert sc.ok, sc
+    # the prediction: theta read before each period's command, the commands 0, +v x n, -v x n
+    weight_V = math.copysign(abs(la.hold_voltage_V(bb01)), bb01.electronics.encoder_zero_angle_rad)
+    lm_ = la.physical_model(bb01)
+    d = ct.c2d(ct.ss(lm_.A, lm_.B, np.eye(4), np.zeros((4, 1))), dt)
+    v, n = PULSE_FRACTION * bb01.motor_voltage_limit_V, int(round(PULSE_S / dt))
+    x, th = np.zeros(4), [0.0]
+    for u in [0.0] + [v] * n + [-v] * n:
+        x = d.A @ x + d.B[:, 0] * (u + weight_V)
+        th.append(x[2])
+    rise, fall = th[n] - th[0], th[2 * n] - th[n]
+    assert rise > 0 > fall
+    count = bb01.rad_per_count        # each reading on the encoder's grid: a difference within a count
+    assert sc.rise_rad == pytest.approx(rise, abs=1.5 * count) and sc.fall_rad == pytest.approx(fall, abs=1.5 * count)
 
 
 # --- a real BB01's start: level, hold while the ball is placed, then the loop (hardware/levelling.py) ----
@@ -330,6 +364,9 @@ def test_a_real_bb01_run_levels_holds_while_the_ball_is_placed_then_runs(q2, bb0
     assert lv["hold_V"] == pytest.approx(HOLD_BOARD_V * bb01.motor_friction.polarity, abs=1e-3)
     from ballbeam.hardware.levelling import levelling_offset_V
     assert lv["model_hold_V"] == levelling_offset_V(bb01)
+    # ... and it is the twin's: the fake is built Quanser's way (its rest at THETA_OFF), the twin in Quanser's
+    # frames; the same sign, equal within the fake's 0.37 V rounded to 0.01 V
+    assert lv["model_hold_V"] > 0 and lv["hold_V"] == pytest.approx(lv["model_hold_V"], abs=0.005)
     err = cap.err
     assert err.index("sign check passed") < err.index("the beam is level") < err.index("place the ball")
     # the loop starts from the levelled state: its first sample level, its soft start blending from the hold
