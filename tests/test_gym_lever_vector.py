@@ -147,5 +147,5 @@ def test_lever_lqr_policy_takes_every_sub_env_to_the_reference():
     assert ended.all()
     ref = info["reference_m"]
     tail = np.array(xs[-100:])                      # the last second, within 0.5 % of the reference
-    assert np.all(np.abs(tail - ref).max(axis=0) < 0.005 * ref)   # measured: at most 0.17 % (seeds 0-2)
+    assert np.all(np.abs(tail - ref).max(axis=0) < 0.005 * ref)   # measured: at most 0.15 % (seeds 0-2)
     venv.close()
