@@ -64,10 +64,11 @@ print(json.dumps({"per_env": (r2 - r1) / 144, "ticks": a.max_steps * a.ticks_per
 
 
 @pytest.mark.skipif(not os.path.exists("/proc/self/statm"), reason="reads the resident set from /proc (Linux)")
-def test_gym_bytes_per_env():
+def test_gym_bytes_per_env(tmp_path):
     pytest.importorskip("gymnasium")
+    # cwd: not the repository root, whose control/ folder would shadow python-control on the child's path
     r = subprocess.run([sys.executable, "-c", _GYM], capture_output=True, text=True, timeout=600,
-                       env={**os.environ, "MUJOCO_GL": "egl"})
+                       env={**os.environ, "MUJOCO_GL": "egl"}, cwd=str(tmp_path))
     assert r.returncode == 0, r.stderr[-2000:]
     m = json.loads(r.stdout.strip().splitlines()[-1])
     est = budget.GYM_BYTES_PER_ENV + m["ticks"] * budget.GYM_BYTES_PER_ENV_SAMPLE

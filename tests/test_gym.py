@@ -329,9 +329,27 @@ class _FakeHandle:
         self.events.append("close")
 
 
-def test_human_mode_poses_under_the_viewer_lock_in_real_time(monkeypatch):
-    """The human path without a display: mujoco.viewer.launch_passive replaced by a recorder. The pose
-    is written under the viewer's lock, every step syncs, the frames keep to the simulated time."""
+class _Clock:
+    """time.perf_counter and time.sleep replaced: the clock moves by what is slept and ``work_s`` a read."""
+
+    def __init__(self, work_s=0.0):
+        self.t, self.work, self.sleeps = 50.0, work_s, []
+
+    def now(self):
+        self.t += self.work
+        return self.t
+
+    def sleep(self, s):
+        self.sleeps.append(s)
+        self.t += s
+
+
+@pytest.mark.parametrize("work_s", [0.0, 0.03])
+def test_human_mode_poses_under_the_viewer_lock_in_real_time(monkeypatch, work_s):
+    """The human path without a display: mujoco.viewer.launch_passive replaced by a recorder, the clock by a
+    fake one. The pose is written under the viewer's lock, every step syncs, and the frames keep to the
+    simulated time: with no cost per frame each waits its 10 ms, frame k shown at k x 10 ms; with a frame
+    costing more than a step (30 ms a clock read) none waits, as the simulated time never runs ahead."""
     import time
 
     import mujoco.viewer
@@ -339,16 +357,24 @@ def test_human_mode_poses_under_the_viewer_lock_in_real_time(monkeypatch):
     monkeypatch.setenv("DISPLAY", ":fake")
     monkeypatch.setattr(mujoco.viewer, "launch_passive", lambda m, d: handles.append(_FakeHandle(m, d)) or handles[-1])
     env = _make(render_mode="human", duration_s=1.0)
+    clock = _Clock(work_s)
+    monkeypatch.setattr(time, "perf_counter", clock.now)
+    monkeypatch.setattr(time, "sleep", clock.sleep)
     env.reset(seed=0)
-    t0 = time.perf_counter()
     for _ in range(20):
         env.step(_volts(-10.0))
-    wall = time.perf_counter() - t0
+    monkeypatch.undo()
     env.close()
     ev = handles[0].events
     syncs = [e for e in ev if isinstance(e, tuple)]
     assert len(syncs) == 21 and ev.count("lock") == 21 and ev[-1] == "close"
-    assert wall >= 0.2 - 0.02                 # 20 steps of 10 ms shown in (at least) real time
+    shown = np.array([s[2] for s in syncs]) - syncs[0][2]
+    if work_s == 0.0:
+        np.testing.assert_allclose(shown, 0.01 * np.arange(21), atol=1e-9)    # 20 steps of 10 ms in real time
+        np.testing.assert_allclose(clock.sleeps, 0.01, atol=1e-9)
+        assert len(clock.sleeps) == 20
+    else:
+        assert clock.sleeps == [] and np.all(np.diff(shown) >= 0.01)         # late frames are not waited for
     assert syncs[0][1] != syncs[-1][1]        # the pose moved
 
 

@@ -52,16 +52,43 @@ def test_safety_stop_terminates_and_leaves_0_V_and_close_ends_at_0_V():
     assert board.board_V == 0.0 and not board.is_open
 
 
-def test_realtime_pacing_holds_the_period():
-    env = _make(realtime=True, env_step_s=0.01, deadline_s=0.5)   # a shared test machine can stall 20 ms
+class _Clock:
+    """A fake monotonic clock: it moves by ``tick_s`` at every read and by what is slept, nothing else, so that
+    pacing is checked by the time the loop asked to pass, not by the wall clock of a loaded machine."""
+
+    def __init__(self, tick_s=1e-5):
+        self.t, self.tick, self.slept = 100.0, tick_s, 0.0
+
+    def now(self):
+        self.t += self.tick
+        return self.t
+
+    def sleep(self, s):
+        assert s >= 0
+        self.slept += s
+        self.t += s
+
+
+@pytest.mark.parametrize("realtime", [True, False])
+def test_realtime_pacing_holds_the_period(realtime):
+    """20 steps of 10 ms on the loop's own clock (a fake one): paced, they take 0.2 s of it, each inner
+    period ending on its tick; unpaced, only the clock's reads pass (a few microseconds each)."""
+    clock = _Clock()
+    env = _make(realtime=realtime, env_step_s=0.01, deadline_s=0.5, clock=clock.now, sleep=clock.sleep)
     env.reset(seed=0)
     env.step(np.array([0.0]))   # the first period's tick runs from the reset, part of it before t0
-    t0 = time.perf_counter()
+    t0 = clock.t
+    ends = []
     for _ in range(20):
         env.step(np.array([0.0]))
-    wall = time.perf_counter() - t0
+        ends.append(clock.t - t0)
     env.close()
-    assert wall >= 0.2 - 1e-3                      # 20 steps of 10 ms, paced by the loop's clock
+    if realtime:
+        # each step ends within a few clock reads after its 10 ms tick: never early, never a tick late
+        np.testing.assert_allclose(ends, 0.01 * np.arange(1, 21), atol=2e-4)
+        assert all(e >= 0.01 * k - 1e-9 for k, e in zip(range(1, 21), ends))
+    else:
+        assert ends[-1] < 0.05 and clock.slept == 0.0        # as fast as it goes: nothing waited for
 
 
 def test_a_quanser_board_without_its_driver_is_one_line_error():
