@@ -1,4 +1,9 @@
-"""Shared fixtures. The tests import the installed ``ballbeam`` package."""
+"""Shared fixtures. The tests import the installed ``ballbeam`` package.
+
+The suite runs in parallel (pytest-xdist, ``-n auto --dist loadgroup`` in pyproject.toml). A session
+fixture is computed once per worker: the tests that use an expensive one carry the same
+``xdist_group`` mark, so that they run on one worker and it is computed once in the run.
+"""
 
 import control
 import pytest
@@ -11,3 +16,13 @@ assert hasattr(control, "StateSpace"), f"'import control' resolved to {control._
 def spec():
     from ballbeam.models.spec import load_spec
     return load_spec()
+
+
+@pytest.fixture(scope="session")
+def linearisation_report(spec):
+    """``validate.report(spec, with_traces=True)`` (a minute of MuJoCo sweeps) once a session, with the
+    ``(done, total)`` progress calls it made: (report, calls). Tests must not change it."""
+    from ballbeam.twin import validate
+    calls = []
+    rep = validate.report(spec, with_traces=True, progress=lambda done, n: calls.append((done, n)))
+    return rep, tuple(calls)

@@ -11,7 +11,8 @@ value), changed per sample by ``script(rig, sample_index)``; faults in ``fail`` 
 -> a set of call indices, counted per method from 0, or ``"always"``) raise ``HILError``;
 ``raise_on`` (method name -> (call index, exception)) raises any exception there (e.g.
 ``KeyboardInterrupt``); ``stall`` (sample index -> seconds) makes ``task_read`` block that
-long (3600: a read that never returns in a test's lifetime). ``motor`` (an output and counts per
+long (3600: a read that never returns in a test's lifetime), and creates the file ``stall_mark``
+(a path, when set) as it starts to block, so that a test knows the read is hung. ``motor`` (an output and counts per
 volt per sample, signed: the rig's wiring) turns that output's volts into encoder motion at each
 clocked sample, for the sign check; a Q4 rig has the thesis' by default (output 0, -100: positive
 board volts turn the beam the negative way, Table 6.2), the SRV02 cards none (a test gives one),
@@ -160,6 +161,7 @@ class FakeRig:
         self.fail: dict[str, object] = {}
         self.raise_on: dict[str, tuple[int, BaseException]] = {}
         self.stall: dict[int, float] = {}
+        self.stall_mark: str | None = None
         self.pace = pace
         self.watchdog_supported = watchdog_supported
         self.hardware_clock_supported = hardware_clock_supported
@@ -382,6 +384,8 @@ class HIL:
         _typed("encoder buffer", encoder_buffer, "i", num_samples * len(task["enc"]))
         stall = rig.stall.get(rig.samples)
         if stall:
+            if rig.stall_mark:
+                open(rig.stall_mark, "w").close()
             time.sleep(stall)
         if rig.pace and rig._t_next is not None:
             rig._t_next += rig._period

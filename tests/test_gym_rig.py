@@ -224,6 +224,7 @@ env = gym.make(bg.RIG_ENV_ID, board="q4", place_ball=lambda x: None, ramp_s=0.05
                settle_hold_s=0.05, deadline_s=0.5)
 env.reset(seed=0)
 rig.stall = {rig.samples + 25: 3600.0}          # a read inside the third step never returns
+rig.stall_mark = sys.argv[1] + ".hung"           # created as that read blocks
 for _ in range(10):
     env.step(np.array([-2.0]))
 print("not reached")
@@ -243,10 +244,10 @@ def test_a_read_that_hangs_inside_step_cannot_hold_sigterm(tmp_path):
     p = subprocess.Popen([sys.executable, "-c", HANG_CHILD, str(state), str(Path(__file__).parent)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(tmp_path))
     t0 = time.monotonic()
-    while not state.exists() or not state.read_text().strip():     # the hang is about to begin
+    hung = tmp_path / "card.json.hung"
+    while not hung.exists():                        # the read is hung now, however loaded the machine
         assert p.poll() is None and time.monotonic() - t0 < 120, p.communicate()[1][-2000:]
         time.sleep(0.02)
-    time.sleep(0.2)
     p.send_signal(signal.SIGTERM)
     try:
         out, err = p.communicate(timeout=30)     # a fail-safe: the hung process used to outlive any timeout

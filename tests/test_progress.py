@@ -49,17 +49,17 @@ def test_on_a_terminal_a_bar_and_never_with_no_progress(monkeypatch, capsys):
         assert capsys.readouterr().err == ""
 
 
-def test_compare_and_validate_report_each_part(spec):
+@pytest.mark.xdist_group("linearisation_report")      # the report is computed once a session (conftest)
+def test_compare_and_validate_report_each_part(spec, linearisation_report):
     from ballbeam.twin.compare import compare
-    from ballbeam.twin.validate import AMPLITUDES_DEG, report
+    from ballbeam.twin.validate import AMPLITUDES_DEG
 
     calls = []
     compare(spec, designs=("4.4.2", "4.6"), plants=("linear",), duration_s=1.0, progress=lambda d, n: calls.append((d, n)))
     assert calls == [(1, 2), (2, 2)]
-    calls = []
-    report(spec, progress=lambda d, n: calls.append((d, n)))
+    calls = linearisation_report[1]         # what validate.report(spec, progress=...) called
     n = len(AMPLITUDES_DEG) + 2
-    assert calls == [(k, n) for k in range(n + 1)]
+    assert calls == tuple((k, n) for k in range(n + 1))
     import numpy as np
 
     from ballbeam.twin.motor_curve import motor_curve

@@ -162,9 +162,9 @@ def test_a_signal_during_the_sign_check_before_the_loop_ends_at_zero_volts(tmp_p
 
 
 def test_hung_read_cannot_hold_sigterm(tmp_path):
-    p, log = _start(tmp_path, stall={400: 3600.0})   # the 400th read never returns
-    _wait_rows(p, log, 300)    # rows are flushed every 0.1 s: row 300 shows by 0.4 s
-    time.sleep(0.25)           # now the loop is blocked in its 400th read
+    hung = tmp_path / "hung"
+    p, log = _start(tmp_path, stall={400: 3600.0}, setup=f"rig.stall_mark = {str(hung)!r}")   # read 400 never returns
+    _wait_file(p, hung)        # the loop is blocked in that read now, however loaded the machine
     p.send_signal(signal.SIGTERM)
     out, err = _finish(p)
     assert p.returncode == 143, err

@@ -13,9 +13,14 @@ from ballbeam.control.linear import PHYSICAL, THESIS_CH4, matrices
 from ballbeam.twin import validate
 
 
+# the report (a minute of sweeps) is computed once a session (conftest.linearisation_report) and shared with
+# test_progress and the CLI test below
+pytestmark = pytest.mark.xdist_group("linearisation_report")
+
+
 @pytest.fixture(scope="module")
-def rep(spec):
-    return validate.report(spec, with_traces=True)
+def rep(linearisation_report):
+    return linearisation_report[0]
 
 
 # issue 3 asked for 2 %; measured: 0.027 % on A (2.73e-4, A[3,0]), 0.0045 % on B, 0.022 % on the
@@ -71,14 +76,36 @@ def test_plot_and_json(rep, tmp_path):
     json.loads(json.dumps(clean))
 
 
-def test_cli(capsys, tmp_path):
+def test_cli(capsys, tmp_path, monkeypatch, spec, linearisation_report):
+    """The command prints the report of validate.report for the spec, the preset and the physics step it was
+    given, and plots it. validate.report is deterministic: a call with the arguments of the session's report
+    (the bundled spec, preset 5.3.1, the default physics step, traces) is answered with a copy of it; any
+    other is computed, and the arguments are checked."""
+    import copy
+
     from ballbeam.tools.cli import main
+    rep, calls = linearisation_report
+    real, seen = validate.report, []
+
+    def report(spec_, *, preset_name="5.3.1", with_traces=False, physics_dt_s=None, progress=None):
+        seen.append((spec_, preset_name, with_traces, physics_dt_s))
+        if (spec_, preset_name, physics_dt_s) != (spec, "5.3.1", None) or not with_traces:
+            return real(spec_, preset_name=preset_name, with_traces=with_traces, physics_dt_s=physics_dt_s,
+                        progress=progress)
+        for c in calls:
+            progress(*c)
+        return copy.deepcopy(rep)
+
+    monkeypatch.setattr(validate, "report", report)
     png = tmp_path / "p.png"
     assert main(["validate-linearisation", "--json", "--plot", str(png)]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["max_relative_error"] < TOL
+    assert seen == [(spec, "5.3.1", True, None)]
+    assert out["max_relative_error"] < TOL and "_traces" not in out
+    assert out == json.loads(json.dumps({k: v for k, v in rep.items() if k != "_traces"}))
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert main(["validate-linearisation", "--preset", "4.6"]) == 2     # not a state-feedback preset
+    assert len(seen) == 1
 
 
 def test_as_run_within_two_percent_at_the_default_physics_step(spec):
