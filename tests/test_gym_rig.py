@@ -52,16 +52,43 @@ def test_safety_stop_terminates_and_leaves_0_V_and_close_ends_at_0_V():
     assert board.board_V == 0.0 and not board.is_open
 
 
-def test_realtime_pacing_holds_the_period():
-    env = _make(realtime=True, env_step_s=0.01, deadline_s=0.5)   # a shared test machine can stall 20 ms
+class _Clock:
+    """A fake monotonic clock: it moves by ``tick_s`` at every read and by what is slept, nothing else, so that
+    pacing is checked by the time the loop asked to pass, not by the wall clock of a loaded machine."""
+
+    def __init__(self, tick_s=1e-5):
+        self.t, self.tick, self.slept = 100.0, tick_s, 0.0
+
+    def now(self):
+        self.t += self.tick
+        return self.t
+
+    def sleep(self, s):
+        assert s >= 0
+        self.slept += s
+        self.t += s
+
+
+@pytest.mark.parametrize("realtime", [True, False])
+def test_realtime_pacing_holds_the_period(realtime):
+    """20 steps of 10 ms on the loop's own clock (a fake one): paced, they take 0.2 s of it, each inner
+    period ending on its tick; unpaced, only the clock's reads pass (a few microseconds each)."""
+    clock = _Clock()
+    env = _make(realtime=realtime, env_step_s=0.01, deadline_s=0.5, clock=clock.now, sleep=clock.sleep)
     env.reset(seed=0)
     env.step(np.array([0.0]))   # the first period's tick runs from the reset, part of it before t0
-    t0 = time.perf_counter()
+    t0 = clock.t
+    ends = []
     for _ in range(20):
         env.step(np.array([0.0]))
-    wall = time.perf_counter() - t0
+        ends.append(clock.t - t0)
     env.close()
-    assert wall >= 0.2 - 1e-3                      # 20 steps of 10 ms, paced by the loop's clock
+    if realtime:
+        # each step ends within a few clock reads after its 10 ms tick: never early, never a tick late
+        np.testing.assert_allclose(ends, 0.01 * np.arange(1, 21), atol=2e-4)
+        assert all(e >= 0.01 * k - 1e-9 for k, e in zip(range(1, 21), ends))
+    else:
+        assert ends[-1] < 0.05 and clock.slept == 0.0        # as fast as it goes: nothing waited for
 
 
 def test_a_quanser_board_without_its_driver_is_one_line_error():
@@ -197,6 +224,7 @@ env = gym.make(bg.RIG_ENV_ID, board="q4", place_ball=lambda x: None, ramp_s=0.05
                settle_hold_s=0.05, deadline_s=0.5)
 env.reset(seed=0)
 rig.stall = {rig.samples + 25: 3600.0}          # a read inside the third step never returns
+rig.stall_mark = sys.argv[1] + ".hung"           # created as that read blocks
 for _ in range(10):
     env.step(np.array([-2.0]))
 print("not reached")
@@ -216,10 +244,10 @@ def test_a_read_that_hangs_inside_step_cannot_hold_sigterm(tmp_path):
     p = subprocess.Popen([sys.executable, "-c", HANG_CHILD, str(state), str(Path(__file__).parent)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(tmp_path))
     t0 = time.monotonic()
-    while not state.exists() or not state.read_text().strip():     # the hang is about to begin
+    hung = tmp_path / "card.json.hung"
+    while not hung.exists():                        # the read is hung now, however loaded the machine
         assert p.poll() is None and time.monotonic() - t0 < 120, p.communicate()[1][-2000:]
         time.sleep(0.02)
-    time.sleep(0.2)
     p.send_signal(signal.SIGTERM)
     try:
         out, err = p.communicate(timeout=30)     # a fail-safe: the hung process used to outlive any timeout
