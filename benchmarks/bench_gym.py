@@ -8,7 +8,7 @@ set against the ``mujoco.rollout`` floor: the same model, ``--num-envs`` simulat
 number of physics steps with the controls given up front (no chain, no Python per tick), on
 the same threads, measured in the same run. Target (issue 16): vector >= 4x single env-steps/s.
 
-    python benchmarks/bench_gym.py [--num-envs 256] [--steps 300] [--threads 0] [--repeat 3] [--spec bb01]
+    python benchmarks/bench_gym.py [--num-envs 256] [--steps 300] [--workers 0] [--repeat 3] [--spec bb01]
 
 ``--spec bb01`` times the lever-arm rig (100 Hz: one inner tick of ten 1 ms physics steps an env step).
 
@@ -26,12 +26,12 @@ def main(argv=None) -> int:
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     ap.add_argument("--num-envs", type=int, default=256, help="sub-envs of the vector env")
     ap.add_argument("--steps", type=int, default=300, help="env steps timed (each env)")
-    ap.add_argument("--threads", type=int, default=0, help="batch and rollout threads (0: every CPU allowed)")
+    ap.add_argument("--workers", type=int, default=0, help="batch and rollout threads (0: every CPU allowed)")
     ap.add_argument("--repeat", type=int, default=3, help="timings per figure; the best is printed")
     ap.add_argument("--spec", default=None, help="rig spec (a built-in name such as bb01, or a TOML); default: the thesis' rig")
     args = ap.parse_args(argv)
-    if args.num_envs < 1 or args.steps < 1 or args.repeat < 1 or args.threads < 0:
-        ap.error("--num-envs, --steps and --repeat must be positive, --threads non-negative")
+    if args.num_envs < 1 or args.steps < 1 or args.repeat < 1 or args.workers < 0:
+        ap.error("--num-envs, --steps and --repeat must be positive, --workers non-negative")
 
     import gymnasium as gym
     import mujoco
@@ -57,7 +57,7 @@ def main(argv=None) -> int:
         return time.perf_counter() - t0
 
     venv = gym.make_vec("ballbeam/BallBeam-v0", num_envs=n, vectorization_mode="vector_entry_point",
-                        nthread=args.threads, spec=args.spec)
+                        nthread=args.workers, spec=args.spec)
 
     def vector() -> float:
         venv.reset(seed=0)
@@ -68,7 +68,7 @@ def main(argv=None) -> int:
 
     tw = venv.unwrapped.twin
     model = tw.model
-    nthread = args.threads or _cores()
+    nthread = args.workers or _cores()
     data = [mujoco.MjData(model) for _ in range(nthread)]
     spec_full = mujoco.mjtState.mjSTATE_FULLPHYSICS
     d0 = tw.start_data(0.0)            # the sub-envs' start: the ball at rest at the centre

@@ -20,7 +20,7 @@ def main(argv=None) -> int:
     ap.add_argument("--nsim", type=int, default=1000)
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--controller", default="4.6")
-    ap.add_argument("--threads", type=int, default=0)
+    ap.add_argument("--workers", type=int, default=0, help="batch threads (default 0: all cores)")
     ap.add_argument("--physics-dt", type=float, default=None,
                     help="physics step (s) (default: the spec's sampling.physics_dt_s)")
     args = ap.parse_args(argv)
@@ -36,7 +36,7 @@ def main(argv=None) -> int:
 
     spec = load_spec()
     h = physics_dt_s_for(spec, args.physics_dt)
-    threads = args.threads or cores()
+    threads = args.workers or cores()
     steps = args.nsim * round(args.duration / h)
     rate, rate_cpu = floor_rate(mm.load_model(spec, physics_dt_s=h), threads)
     floor_s, floor_cpu = steps / rate, steps / rate_cpu

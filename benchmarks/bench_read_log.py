@@ -39,10 +39,10 @@ print(json.dumps({"rows": n, "columns": len(d), "wall_s": wall, "cpu_s": cpu, "p
 
 
 def make_log(folder: Path, hours: float) -> Path:
-    short = folder / "short.csv"
+    short = folder / "short" / "run.csv"
     # run from the folder: in the repository root its control/ would shadow python-control
     subprocess.run([sys.executable, "-m", "ballbeam.tools.cli", "rig", "run", "--board", "virtual", "--duration", "20",
-                    "--log", str(short), "--deadline-ms", "1000", "--json"], check=True, capture_output=True, cwd=folder,
+                    "--out", str(short.parent), "--deadline-ms", "1000", "--json"], check=True, capture_output=True, cwd=folder,
                    env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
     lines = short.read_text().splitlines()
     header, body = lines[0], [ln.split(",", 1)[1] for ln in lines[1:]]
@@ -55,7 +55,7 @@ def make_log(folder: Path, hours: float) -> Path:
             m = min(len(body), n_rows - k)
             fh.write("".join(f"{(k + i) * 0.001!r},{body[i]}\n" for i in range(m)))
             k += m
-    (folder / "hour.meta.json").write_text((folder / "short.meta.json").read_text())
+    (folder / "hour.meta.json").write_text((short.parent / "run.meta.json").read_text())
     return out
 
 

@@ -6,7 +6,7 @@ imageio-ffmpeg's x264. Prints the wall time split into the simulation (controlle
 model, 20 s loop) and the rendering with encoding, and the frame rate of the latter.
 Target (issue 5): at most 60 s in all on the 2-core development machine.
 
-    python benchmarks/bench_render.py [--quality fast|good|best] [--size 1280x720] [--fps 30] [--out FILE]
+    python benchmarks/bench_render.py [--quality fast|good|best] [--size 1280x720] [--fps 30] [--save FILE]
     python benchmarks/bench_render.py --stereo      # side-by-side stereo, 2560x720 (two 1280x720 eyes)
 """
 
@@ -28,7 +28,7 @@ def main(argv=None) -> int:
     ap.add_argument("--fps", type=float, default=30.0)
     ap.add_argument("--quality", default="fast", choices=["fast", "good", "best"])
     ap.add_argument("--camera", default="three_quarter")
-    ap.add_argument("--out", default=None, help="keep the video here (default: a temporary file)")
+    ap.add_argument("--save", metavar="FILE", default=None, help="keep the video here (default: a temporary file)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     os.environ.setdefault("MUJOCO_GL", "egl")
@@ -49,7 +49,7 @@ def main(argv=None) -> int:
     run = simulate(spec, ctrl, Scenario(duration_s=args.duration), plant="twin")
     sim_s = time.perf_counter() - t0
     with tempfile.TemporaryDirectory() as tmp:
-        out = Path(args.out) if args.out else Path(tmp) / ("bench_LR.mp4" if args.stereo else "bench.mp4")
+        out = Path(args.save) if args.save else Path(tmp) / ("bench_LR.mp4" if args.stereo else "bench.mp4")
         t1 = time.perf_counter()
         res = render_video(Trajectory.from_run(run, label="4.6 on the twin"), out, model=load_model(spec, scene=True),
                            camera=args.camera, size=(w, h), fps=args.fps, quality=args.quality, progress=False,

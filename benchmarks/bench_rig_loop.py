@@ -34,7 +34,8 @@ def main(argv=None) -> int:
     ap.add_argument("--unsupervised", action="store_true",
                     help="no signal handling: the loop on the main thread, no supervisor (default supervised)")
     ap.add_argument("--priority", action="store_true", help="ask for a real-time priority (best effort)")
-    ap.add_argument("--log", help="keep the run log here (default: a temporary file)")
+    ap.add_argument("--out", metavar="DIR", help="keep the run log here, as DIR/run.csv and DIR/run.meta.json "
+                                                 "(default: a temporary folder)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
 
@@ -51,7 +52,7 @@ def main(argv=None) -> int:
     board = VirtualBoard(spec, dt, plant=a.plant)
     sc = Scenario(duration_s=a.seconds, reference=Reference(kind="square", amplitude=0.15, period_s=20.0))
     with tempfile.TemporaryDirectory() as tmp:
-        log = Path(a.log) if a.log else Path(tmp) / "bench.csv"
+        log = (Path(a.out) if a.out else Path(tmp)) / "run.csv"
         r = run_scenario(board, ctrl, spec, sc, options=LoopOptions(log_path=log, priority=a.priority,
                                                                  handle_signals=not a.unsupervised))
         _, data = read_log(log)

@@ -76,7 +76,7 @@ class RigOptions:
         card, False on the virtual board), ``deadline_s``, ``watchdog_timeout_s`` (armed at the first
         reset, reloaded every period; 0: off, on a real board that or more than 0.1 s needs
         ``accept_spec_limits``), ``accept_spec_limits``, ``log_path`` and ``overwrite_log`` (a run log of
-        every period from the first reset to ``close``, as ``rig run --log`` writes it), ``handle_signals``
+        every period from the first reset to ``close``, as ``rig run`` writes its DIR/run.csv), ``handle_signals``
         (the supervisor of :mod:`ballbeam.hardware.stopping`), ... Their names are keyword arguments of
         the env as the env's own fields are (``gym.make(..., ramp_s=0.0)``).
     """

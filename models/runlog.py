@@ -91,7 +91,7 @@ def check_log_path(path: str | Path, *, overwrite: bool = False) -> Path:
         if q.is_dir():
             raise LogError(f"{q}: is a folder, not a log file")
         if q.exists() and not overwrite:
-            raise LogError(f"{q}: exists; give another --log or --overwrite to replace it")
+            raise LogError(f"{q}: exists; give another output or --overwrite to replace it")
     problem = folder_problem(p.parent if str(p.parent) else Path("."))
     if problem:
         raise LogError(f"{p}: {problem}")
@@ -185,7 +185,7 @@ class RunLogWriter:
             self._fh.flush()
         except FileExistsError as exc:
             self._remove_partial(made)
-            raise LogError(f"{exc.filename}: exists; give another --log or --overwrite to replace it") from None
+            raise LogError(f"{exc.filename}: exists; give another output or --overwrite to replace it") from None
         except (OSError, ValueError) as exc:
             self._remove_partial(made)
             raise LogError(f"{self.path}: cannot write the log ({getattr(exc, 'strerror', None) or exc})") from None

@@ -53,3 +53,100 @@ def test_montecarlo_says_it_started_when_stderr_is_not_a_terminal(capsys):
     cap = capsys.readouterr()
     assert "running 2 twins x 1 s under 4.6" in cap.err
     json.loads(cap.out)
+
+
+def test_montecarlo_out_writes_one_row_per_twin_and_the_summary(tmp_path, capsys):
+    import csv
+    out = tmp_path / "mc"
+    assert main(["montecarlo", "--nsim", "3", "--duration", "1", "--workers", "1", "--no-progress", "--json",
+                 "--out", str(out)]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert json.loads((out / "summary.json").read_text()) == summary
+    rows = list(csv.DictReader((out / "runs.csv").open()))
+    assert [r["sim"] for r in rows] == ["0", "1", "2"]
+    assert {"rms_voltage_V", "settling_time_5_s"} <= set(rows[0])
+    import numpy as np
+    med = float(np.median([float(r["rms_voltage_V"]) for r in rows]))
+    assert med == summary["rms_voltage_V"]["median"]        # the rows are the runs the summary summarises
+
+
+def test_rig_run_without_out_writes_a_new_folder_under_out(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    argv = ["rig", "run", "--board", "virtual", "--plant", "linear", "--duration", "0.05", "--deadline-ms", "1000",
+            "--skip-sign-check", "--json"]
+    assert main(argv) == 0
+    log = json.loads(capsys.readouterr().out)["log"]
+    folders = sorted(p for p in (tmp_path / "out").iterdir())
+    assert len(folders) == 1 and folders[0].name.startswith("rig-run-")
+    assert sorted(p.name for p in folders[0].iterdir()) == ["run.csv", "run.meta.json"]
+    assert Path(log) == Path("out") / folders[0].name / "run.csv"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]          # nothing in the current folder
+    assert main(argv) == 0                                                   # a second one: its own folder
+    assert len(list((tmp_path / "out").iterdir())) == 2
+
+
+def test_rig_run_out_holds_the_log_and_the_recording(tmp_path, capsys):
+    out = tmp_path / "run"
+    rc = main(["rig", "run", "--board", "virtual", "--plant", "linear", "--duration", "0.2", "--deadline-ms", "1000",
+               "--skip-sign-check", "--json", "--out", str(out), "--rerun", "save", "--rerun-twin", "none"])
+    assert rc == 0
+    assert sorted(p.name for p in out.iterdir()) == ["run.csv", "run.meta.json", "run.rrd"]
+    assert main(["rig", "run", "--board", "virtual", "--duration", "0.05", "--out", str(out)]) == 2   # not empty
+    assert "--overwrite" in capsys.readouterr().err
+
+
+def test_identify_write_spec_goes_into_out(tmp_path, capsys):
+    from ballbeam.models.spec import load_spec
+    log = tmp_path / "id" / "run.csv"
+    assert main(["simulate", "--controller", "5.3.1", "--reference", "0", "--no-friction", "--duration", "4",
+                 "--excitation", "thesis:5.3.1,rms=1", "--out", str(log.parent)]) == 0
+    capsys.readouterr()
+    out = tmp_path / "ident"
+    assert main(["identify", str(log), "--controller", "5.3.1", "--out", str(out), "--write-spec", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["spec_overlay"] == str(out / "spec.toml")
+    assert {"result.json", "spec.toml"} <= {p.name for p in out.iterdir()}
+    load_spec(out / "spec.toml")                      # the overlay loads as a spec
+
+
+def test_an_address_that_answers_but_is_not_ray_is_one_line_at_once(tmp_path, capsys):
+    """A port that accepts connections but is no Ray head (here an HTTP server): Ray itself would retry for
+    minutes, printing its own log lines; the check says so in one line first."""
+    import http.server
+    import threading
+    import time
+
+    import pytest
+    pytest.importorskip("ray")
+    class Quiet(http.server.BaseHTTPRequestHandler):
+        def log_message(self, *args):       # the server's own request log is not the command's stderr
+            pass
+    srv = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Quiet)
+    threading.Thread(target=srv.serve_forever, daemon=True).start()
+    try:
+        t0 = time.monotonic()
+        rc = main(["robustness", "--controllers", "4.6", "--nsim", "2", "--duration", "1", "--engine", "ray",
+                   "--address", f"127.0.0.1:{srv.server_address[1]}", "--out", str(tmp_path / "r")])
+        took = time.monotonic() - t0
+    finally:
+        srv.shutdown()
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "not a Ray head" in err, err
+    assert took < 60            # not Ray's minutes of retries (a bound 10x the check's 3 s timeout, loaded)
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_grpc_server_passes_the_address_check():
+    """The check's HTTP/2 probe accepts what Ray's GCS is, a gRPC server."""
+    from concurrent import futures
+
+    import pytest
+    grpc = pytest.importorskip("grpc")
+    from ballbeam.twin.robustness.engines import check_address
+    g = grpc.server(futures.ThreadPoolExecutor(1))
+    port = g.add_insecure_port("127.0.0.1:0")
+    g.start()
+    try:
+        check_address(f"127.0.0.1:{port}")
+    finally:
+        g.stop(0)

@@ -40,10 +40,60 @@ def all_parsers(parser: argparse.ArgumentParser, name: str | None = None):
                 yield from all_parsers(sp, f"{name} {sub_name}")
 
 
-def add_spec_arg(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--spec", metavar="FILE", default=None,
-                   help="rig spec TOML (full spec or overlay), or a built-in name: thesis (default), "
-                        "bb01 (Quanser's BB01 on an SRV02, lever-arm layout)")
+#: the built-in rigs, as ``--spec`` help lists them
+SPEC_HELP = ("rig spec: a built-in rig, thesis (the thesis' direct-drive rig) or bb01 (Quanser's BB01 on an SRV02, "
+             "lever-arm layout), or a TOML file, a full spec or an overlay ([overlay] base = ... and the fields it "
+             "changes, as 'ballbeam identify --write-spec' writes)")
+
+
+def add_spec_arg(p: argparse.ArgumentParser, *, default_text: str = "thesis", extra: str = "") -> None:
+    """``--spec NAME_OR_FILE``: the built-in rigs (thesis, bb01) and an overlay file, the same help everywhere."""
+    p.add_argument("--spec", metavar="NAME_OR_FILE", default=None,
+                   help=f"{SPEC_HELP}{'; ' + extra if extra else ''} (default {default_text})")
+
+
+#: what ``--physics-dt`` defaults to, in words (the spec's field, per built-in rig)
+PHYSICS_DT_DEFAULT = "the spec's sampling.physics_dt_s: 0.25 ms thesis, 1 ms bb01"
+
+
+def add_physics_dt_arg(p, what: str = "the twin and the nonlinear plant", extra: str = "") -> None:
+    """``--physics-dt S``, the same help everywhere."""
+    p.add_argument("--physics-dt", type=float, default=None, metavar="S",
+                   help=f"physics step of {what} (s), a divisor of the control period{'; ' + extra if extra else ''} "
+                        f"(default {PHYSICS_DT_DEFAULT}; docs/physics.md)")
+
+
+def add_workers_arg(p, *, ray: bool = True) -> None:
+    """``--workers N``: the one option for parallel work (batch threads here; Ray CPUs with --engine ray)."""
+    where = "batch threads here, or Ray CPUs with --engine ray" if ray else "batch threads here"
+    p.add_argument("--workers", type=int, default=0, metavar="N", help=f"parallel workers: {where} (default 0: all cores here)")
+
+
+def add_out_arg(p, files: str, *, required: bool = False) -> None:
+    """``--out DIR``: the folder a verb writes its run, study or several files into."""
+    tail = "" if required else " (default: nothing written)"
+    p.add_argument("--out", metavar="DIR", required=required, default=None,
+                   help=f"folder to write {files} into: a new or empty one (--overwrite: a non-empty one){tail}")
+
+
+def add_save_arg(p, what: str, *, metavar: str = "FILE", default_text: str = "not written") -> None:
+    """``--save FILE``: the one file a verb writes, where one file is the product."""
+    p.add_argument("--save", metavar=metavar, default=None, help=f"write {what} to this file (default {default_text})")
+
+
+def default_out_path(verb: str, suffix: str = "", root: str = "out") -> str:
+    """A new path under ``out/`` for a verb that must write and was given no output option:
+    ``out/<verb>-<UTC time><suffix>``, with a counter if that exists already."""
+    import datetime
+    from pathlib import Path
+
+    stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%d-%H%M%S")
+    for i in range(1000):
+        p = Path(root) / f"{verb}-{stamp}{'' if i == 0 else f'-{i}'}{suffix}"
+        if not p.exists():
+            return str(p)
+    from ._errors import UserError
+    raise UserError(f"cannot find a free {root}/{verb}-{stamp}-N{suffix} name: give the output option")
 
 
 def parse_numbers(text: str | None, what: str, *, complex_ok: bool = False):

@@ -166,12 +166,12 @@ _RANGES = {
 #: attribute -> (option, complex allowed) for comma lists of poles, weights and gains
 _GAIN_LISTS = {"poles": ("--poles", True), "observer_poles": ("--observer-poles", True), "Q": ("--Q", False),
                "Rn": ("--Rn", False), "feedback": ("--feedback", False)}
-#: attribute -> (option, kind) of output paths; kind "dir" or "file"
-_OUTPUTS = {"out": ("--out", "dir"), "save": ("--save", "file"), "write_spec": ("--write-spec", "file"),
-            "output": ("-o/--output", "file"), "plot": ("--plot", "file")}
+#: attribute -> (option, kind) of output paths: every verb writes a folder with --out DIR, or its one
+#: product with --save FILE (tests/test_cli_vocabulary.py holds every parser to it)
+_OUTPUTS = {"out": ("--out", "dir"), "save": ("--save", "file")}
 
 
-def check_args(args, *, out_is_file: bool = False) -> None:
+def check_args(args) -> None:
     """Check the arguments every verb shares, by name: all floats finite, the ranges above,
     seeds, poles/gains lists, ``--fix`` values, and every output path writable. Nothing is
     written; a failure is one UserError line. An output that exists (a file, or a folder that is
@@ -194,8 +194,6 @@ def check_args(args, *, out_is_file: bool = False) -> None:
             duration_s("--duration", v)
         if name == "seed" and v is not None:
             seed("--seed", v)
-        if name == "threads" and v is not None:
-            integer("--threads", v, lo=0, hi=1024, why="0: one per CPU")
         if name == "G" and v is not None and not isinstance(v, str):
             gains("--G", [v])
         if name in _GAIN_LISTS and isinstance(v, str):
@@ -212,7 +210,7 @@ def check_args(args, *, out_is_file: bool = False) -> None:
                     raise _err(f"--fix {k}: {val} must be a finite, non-negative physical value at most {MAX_GAIN:g}")
         if name in _OUTPUTS and v:
             o, kind = _OUTPUTS[name]
-            if kind == "dir" and not (out_is_file and name == "out"):
+            if kind == "dir":
                 check_output_dir(v, o, overwrite=overwrite)
             else:
                 check_output_file(v, o, overwrite=overwrite)
@@ -223,8 +221,8 @@ REPLACING_COMMANDS = ("regenerate-models",)
 
 
 def add_overwrite_args(parser) -> None:
-    """``--overwrite`` on every subcommand that writes an output path (``--out``, ``--save``,
-    ``--write-spec``, ``-o/--output``, ``--plot``) and has no ``--overwrite`` of its own."""
+    """``--overwrite`` on every subcommand that writes an output path (``--out DIR``, ``--save FILE``)
+    and has no ``--overwrite`` of its own."""
     from ._args import all_parsers
 
     for name, p in all_parsers(parser):
@@ -237,7 +235,7 @@ def add_overwrite_args(parser) -> None:
 
 
 def physics_dt(h, dt_s: float) -> float | None:
-    """``--physics-dt`` (None: the plants' default) as a float that divides the control period
+    """``--physics-dt`` (None: the spec's ``sampling.physics_dt_s``) as a float that divides the control period
     ``dt_s`` a whole number of times; else UserError."""
     if h is None:
         return None

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from ._args import add_save_arg, add_spec_arg
+
 
 def add_parser(sub, name: str) -> argparse.ArgumentParser:
     p = sub.add_parser(name, help="calibrate from measurements: pendulum, position sensor, encoder, damping, dead zone",
@@ -11,35 +13,39 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
     s = p.add_subparsers(dest="what", metavar="WHAT")
     s.required = True
     q = s.add_parser("pendulum", help="beam inertia from a pendulum test (Sec. 6.2.1)")
-    q.add_argument("--period", type=float, help="period of one swing (s)")
-    q.add_argument("--swings", type=int, help="number of swings timed (with --total-time)")
-    q.add_argument("--total-time", type=float, help="time of --swings swings (s)")
+    q.add_argument("--period", type=float, help="period of one swing (s) (default: none, give it or --swings and "
+                                                "--total-time)")
+    q.add_argument("--swings", type=int, help="number of swings timed (with --total-time) (default: none, --period)")
+    q.add_argument("--total-time", type=float, help="time of --swings swings (s) (default: none, --period)")
     q.add_argument("--pivot-to-com", type=float, required=True, help="pivot to centre of mass (m)")
     q.add_argument("--mass", type=float, required=True, help="mass of the body (kg)")
     q.add_argument("--gravity", type=float, default=9.81, help="m/s^2 (default 9.81)")
     q.add_argument("--json", action="store_true", help="print the result as one JSON object")
     q = s.add_parser("position-sensor", help="volts -> metres fit of the position sensor (Sec. 6.1.1)")
-    q.add_argument("points", nargs="?", metavar="POINTS.csv", help="CSV with columns voltage_V,position_m")
-    q.add_argument("--supply", type=float, help="ideal divider instead: supply voltage (V)")
-    q.add_argument("--length", type=float, help="ideal divider: wire length (m)")
+    q.add_argument("points", nargs="?", metavar="POINTS.csv",
+                   help="the input: a CSV with columns voltage_V,position_m (default: none, the ideal divider of "
+                        "--supply and --length)")
+    q.add_argument("--supply", type=float, help="ideal divider instead: supply voltage (V) (default: none, POINTS.csv)")
+    q.add_argument("--length", type=float, help="ideal divider: wire length (m) (default: none, POINTS.csv)")
     q.add_argument("--json", action="store_true", help="print the result as one JSON object")
     q = s.add_parser("encoder", help="radians per count (Sec. 6.1.2)")
     q.add_argument("--lines", type=int, default=1000, help="encoder lines per motor revolution")
     q.add_argument("--decoding", type=int, default=4, help="quadrature decoding: counts per line (1, 2 or 4)")
     q.add_argument("--gear-ratio", type=float, default=100.0, help="gearbox ratio, motor turns per beam turn")
-    q.add_argument("--counts", type=float, help="counts measured over --angle instead")
+    q.add_argument("--counts", type=float, help="counts measured over --angle instead (default: none, from --lines, "
+                                                "--decoding and --gear-ratio)")
     q.add_argument("--angle", type=float, default=None, help="rotation of --counts (rad; default 2 pi)")
     q.add_argument("--json", action="store_true", help="print the result as one JSON object")
     q = s.add_parser("damping", help="motor damping (and Coulomb friction) from a run of the beam (Sec. 6.2.2)")
-    q.add_argument("log", metavar="LOG.csv", help="run log with t, u, theta (x may be zeros)")
+    q.add_argument("log", metavar="LOG.csv", help="the input: a run log with t, u, theta (x may be zeros)")
     q.add_argument("--coulomb", action="store_true", help="fit Coulomb friction too")
-    q.add_argument("--spec", metavar="FILE", default=None, help="rig spec for J_bm, K, Ke, R")
+    add_spec_arg(q, extra="its J_bm, K, Ke and R")
     q.add_argument("--json", action="store_true", help="print the result as one JSON object")
     q = s.add_parser("deadzone", help="dead-zone lookup from a voltage sweep (Sec. 6.3, Table 6.2)")
     q.add_argument("sweep", metavar="SWEEP.csv",
-                   help="CSV with columns voltage_V,speed_rad_s, or a run log (t,u,theta) of a stepped sweep")
-    q.add_argument("--out", metavar="FILE", help="write the lookup table (voltage_V,speed_rad_s,desired_voltage_V)")
-    q.add_argument("--spec", metavar="FILE", default=None, help="rig spec for the friction fit (K, Ke, R)")
+                   help="the input: a CSV with columns voltage_V,speed_rad_s, or a run log (t,u,theta) of a stepped sweep")
+    add_save_arg(q, "the lookup table (CSV: voltage_V,speed_rad_s,desired_voltage_V)", metavar="FILE.csv")
+    add_spec_arg(q, extra="its K, Ke and R for the friction fit")
     q.add_argument("--json", action="store_true", help="print the result as one JSON object")
     return p
 
@@ -67,7 +73,7 @@ def _csv_columns(path, need):
 
 def run(args) -> int:
     from ._validate import check_args
-    check_args(args, out_is_file=True)
+    check_args(args)
     import json
     import math
 
@@ -134,13 +140,16 @@ def _run(args, cal, math):
         v, w = cols["voltage_V"], cols["speed_rad_s"]
     r = cal.deadzone_from_sweep(v, w, K=m.torque_constant_N_m_per_A, Ke=m.back_emf_V_s_per_rad, R=m.resistance_ohm,
                                 polarity=spec.motor_friction.polarity)
-    if args.out:
+    if args.save:
         from pathlib import Path
 
         import numpy as np
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)   # checked creatable by check_args
-        np.savetxt(args.out, r.table, delimiter=",", header="voltage_V,speed_rad_s,desired_voltage_V",
+        Path(args.save).parent.mkdir(parents=True, exist_ok=True)   # checked creatable by check_args
+        np.savetxt(args.save, r.table, delimiter=",", header="voltage_V,speed_rad_s,desired_voltage_V",
                    comments="", fmt="%.6g")
-    return {"slope_V_per_rad_s": r.slope_V_per_rad_s, "positive_edge_V": r.compensator.positive_edge_V,
-            "negative_edge_V": r.compensator.negative_edge_V, "viscous_N_m_s_per_rad": r.viscous_N_m_s_per_rad,
-            "coulomb_N_m": r.coulomb_N_m, "rows": int(len(r.table)), "table": r.table.tolist()}
+    out = {"slope_V_per_rad_s": r.slope_V_per_rad_s, "positive_edge_V": r.compensator.positive_edge_V,
+           "negative_edge_V": r.compensator.negative_edge_V, "viscous_N_m_s_per_rad": r.viscous_N_m_s_per_rad,
+           "coulomb_N_m": r.coulomb_N_m, "rows": int(len(r.table)), "table": r.table.tolist()}
+    if args.save:
+        out["saved_to"] = str(args.save)
+    return out

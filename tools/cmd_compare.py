@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from ._args import add_spec_arg
+from ._args import add_out_arg, add_physics_dt_arg, add_spec_arg
 
 
 def add_parser(sub, name: str) -> argparse.ArgumentParser:
@@ -18,10 +18,8 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
     p.add_argument("--designs", default="4.4.1,4.4.2,4.5.1,4.5.2,4.6", help="comma-separated subset of the designs")
     p.add_argument("--duration", type=float, default=20.0, help="run length (s)")
     p.add_argument("--seed", type=int, default=0, help="noise seed (same seed, same runs)")
-    p.add_argument("--physics-dt", type=float, default=None, metavar="S",
-                   help="physics step of the twin and the nonlinear plant (s), a divisor of the control period "
-                        "(default: the spec's sampling.physics_dt_s)")
-    p.add_argument("--out", metavar="DIR", help="write compare.md, compare.json and one plot per design there")
+    add_physics_dt_arg(p)
+    add_out_arg(p, "compare.md, compare.json and one plot per design")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--no-progress", action="store_true",
                    help="no progress on stderr (a bar on a terminal, else a line every 5 s)")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from ._args import add_spec_arg, parse_numbers
+from ._args import add_save_arg, add_spec_arg, parse_numbers
 
 
 def add_parser(sub, name: str) -> argparse.ArgumentParser:
@@ -15,7 +15,8 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
                     "(4.4.1 4.4.2 4.5.1 4.5.2 4.6 5.3.1 5.4.1 5.5.1); otherwise give --method and its "
                     "poles or weights. Convention: u = -K x - ki * integral(x - r).")
     p.add_argument("--preset", help="thesis section of a design, e.g. 4.6; a lever-arm spec (bb01): lqr (its "
-                                    "physical model, the default there) or lqr-ee222 (EE222's simplified model)")
+                                    "physical model, the default there) or lqr-ee222 (EE222's simplified model) "
+                                    "(default: none on the thesis' rig: give --preset or --method)")
     p.add_argument("--structure", choices=["state_feedback", "full_observer", "reduced_observer", "mpc",
                                             "feedback_linearisation", "sliding_mode"], default="state_feedback",
                    help="controller structure: full state feedback, a full- or reduced-order observer, MPC, "
@@ -26,23 +27,37 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
     p.add_argument("--method", choices=["acker", "place", "lqr"], default=None,
                    help="gain design: Ackermann's formula or place for --poles, lqr for --Q and --R; needed "
                         "unless --preset is given (the mpc, feedback_linearisation and sliding_mode structures "
-                        "take none)")
-    p.add_argument("--poles", help="closed-loop poles, comma separated (integral pole last), e.g. -2,-2,-5,-1,-10")
-    p.add_argument("--Q", help="LQR state weights: diagonal entries, comma separated (a lever-arm spec: q_x[,q_i], "
-                               "the weights on x^2 and on the integral of its error, default 1800,2000)")
-    p.add_argument("--R", type=float, help="LQR input weight (a lever-arm spec: on u^2, default 5, EE222's score)")
+                        "take none) (default: none, the preset's)")
+    p.add_argument("--poles", help="closed-loop poles, comma separated (integral pole last), e.g. -2,-2,-5,-1,-10 "
+                                   "(default: none, needed by acker and place; feedback_linearisation: -2,-2.5,-3,-15, "
+                                   "the error dynamics; sliding_mode: -1.5,-2,-2.5, the sliding motion)")
+    p.add_argument("--Q", help="LQR state weights: diagonal entries, comma separated (default: none, needed by lqr; "
+                               "mpc and feedback_linearisation's linear fallback: 10,1,10,1; a lever-arm spec: "
+                               "q_x[,q_i], the weights on x^2 and on the integral of its error, 1800,2000)")
+    p.add_argument("--R", type=float, help="LQR input weight (default: none, needed by lqr; mpc and "
+                                           "feedback_linearisation: 0.05; a lever-arm spec: on u^2, 5, EE222's score)")
     p.add_argument("--no-integral", action="store_true", help="no integral action")
-    p.add_argument("--observer", choices=["place", "diagonal", "lqe"], help="observer gain method")
-    p.add_argument("--observer-poles", help="observer poles, comma separated")
-    p.add_argument("--observer-scale", type=float, help="observer poles = this x the feedback poles")
-    p.add_argument("--G", help="LQG process-noise input: B, A_ba (reduced order), or omit for identity")
-    p.add_argument("--Qn", type=float, help="LQG process noise intensity")
-    p.add_argument("--Rn", help="LQG measurement noise covariance: diagonal entries for x and theta")
+    p.add_argument("--observer", choices=["place", "diagonal", "lqe"],
+                   help="observer gain method, needed by the observer structures: place or diagonal (reduced order "
+                        "only: one pole per estimated state) for --observer-poles or --observer-scale, lqe for "
+                        "--Qn and --Rn (default: none, state feedback has no observer)")
+    p.add_argument("--observer-poles", help="observer poles, comma separated (default: none, give them or "
+                                            "--observer-scale for place and diagonal)")
+    p.add_argument("--observer-scale", type=float,
+                   help="observer poles = this x the feedback poles (default: none, --observer-poles)")
+    p.add_argument("--G", help="LQG process-noise input: B or A_ba (reduced order) (default: the identity, noise "
+                               "on every estimated state)")
+    p.add_argument("--Qn", type=float, help="LQG process noise intensity (default: none, needed by lqe)")
+    p.add_argument("--Rn", help="LQG measurement noise covariance: diagonal entries for x and theta (default: none, "
+                                "needed by lqe)")
     p.add_argument("--coupling", choices=["physical", "thesis"], default=None,
-                   help="sign of the ball's torque on the beam (default: physical; presets: thesis)")
-    p.add_argument("--back-emf", choices=["KKe", "K2"], default=None, help="electrical damping K*Ke/R or K^2/R")
-    p.add_argument("--dt", type=float, help="also give the zero-order-hold discrete realisation at this sample time (s)")
-    p.add_argument("--save", metavar="FILE", help="write the design request as JSON, for --controller FILE")
+                   help="sign of the ball's torque on the beam (default: physical; a preset: the thesis' sign)")
+    p.add_argument("--back-emf", choices=["KKe", "K2"], default=None,
+                   help="electrical damping K*Ke/R or K^2/R (default: KKe; a preset: its own)")
+    p.add_argument("--dt", type=float, help="also give the zero-order-hold discrete realisation at this sample time "
+                                            "(s) (default: continuous time only; the mpc, feedback_linearisation and "
+                                            "sliding_mode structures and a lever-arm spec: the spec's control period)")
+    add_save_arg(p, "the design request as JSON, for --controller FILE", metavar="FILE.json")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     add_spec_arg(p)
     return p

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ._args import add_spec_arg, parse_numbers
+from ._args import add_out_arg, add_spec_arg, default_out_path, parse_numbers
 
 METHODS = ("grey", "structured", "black", "ball")
 
@@ -19,7 +19,8 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
                     "rig; an imported log: ballbeam import-log). Prints the estimates with standard errors, the fit "
                     "(Ch. 5's definition) and every warning (also on stderr): a result flagged there should not be "
                     "trusted.")
-    p.add_argument("log", metavar="LOG.csv", help="run log (ballbeam format, e.g. from import-log) or CSV with t,u,x,theta[,e]")
+    p.add_argument("log", metavar="LOG.csv", help="the input: a run log (ballbeam format, e.g. from import-log) or a "
+                                                  "CSV with t,u,x,theta[,e]")
     p.add_argument("--method", choices=METHODS, default=None,
                    help="grey box (physical parameters), structured state space (free entries), black box "
                         "(subspace start, prediction-error refinement), or ball: the ball row x'' = k sin(alpha - "
@@ -31,20 +32,22 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
                         "the others, whose fit is a free-run simulation of the whole log)")
     p.add_argument("--feedback", metavar="K1,K2,K3,K4",
                    help="state-feedback gain of the run, u = -K x + e (standard order); the fit is then a "
-                        "closed-loop simulation from e")
+                        "closed-loop simulation from e (default: none, an open-loop fit from u)")
     p.add_argument("--controller", metavar="PRESET_OR_FILE",
                    help="the controller the run used (a thesis preset such as 5.3.1 or 5.5.1, or a design JSON); "
-                        "the fit is then a closed-loop simulation with it, filters and observers included")
+                        "the fit is then a closed-loop simulation with it, filters and observers included "
+                        "(default: none, an open-loop fit from u)")
     p.add_argument("--fix", action="append", default=[], metavar="NAME=VALUE",
                    help="grey box: hold a parameter (rolling_factor, J_bm_kg_m2, damping_N_m_s_per_rad, "
                         "K_over_R_N_m_per_V, coupling_length_m) at a value; repeatable "
                         "(coupling_length_m=0 is the thesis' 4-state structure; with --friction also "
-                        "coulomb_positive_N_m, coulomb_negative_N_m, rolling_resistance_coefficient)")
+                        "coulomb_positive_N_m, coulomb_negative_N_m, rolling_resistance_coefficient) "
+                        "(default: none, every parameter fitted)")
     p.add_argument("--friction", action="store_true",
                    help="grey box: fit the motor's friction law (models/friction.py: viscous, in A[3,3], and a Coulomb "
                         "level per direction) and the ball's rolling resistance on the wires with the other "
                         "parameters, for a log of a rig with its friction on; every fit then simulates that grey "
-                        "box, printed beside the linear model's fit; --write-spec then writes the "
+                        "box, printed beside the linear model's fit; --write-spec's overlay then holds the "
                         "motor_friction fields (instead of motor.damping_N_m_s_per_rad) and "
                         "ball.rolling_resistance_coefficient")
     p.add_argument("--deadzone-comp", choices=["on", "off"], default="off",
@@ -64,11 +67,12 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
                    help="disturbance model: auto (output error for the ball, estimated for the beam; default), "
                         "armax (estimated for both) or oe (output error)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--out", metavar="DIR", help="write result.json (and coherence.png where it is estimated) here")
-    p.add_argument("--write-spec", metavar="FILE",
-                   help="write a rig spec overlay with the identified parameters (for ballbeam simulate --spec); "
-                        "with --method ball the rolling factor (as ball.contact_depth_m) on --spec, which must be the "
-                        "log's rig for an imported log")
+    add_out_arg(p, "result.json (and coherence.png where it is estimated; spec.toml with --write-spec)")
+    p.add_argument("--write-spec", action="store_true",
+                   help="also write DIR/spec.toml, a rig spec overlay with the identified parameters (for ballbeam "
+                        "simulate --spec DIR/spec.toml); with --method ball the rolling factor (as "
+                        "ball.contact_depth_m) on --spec, which must be the log's rig for an imported log; without "
+                        "--out, DIR is a new out/identify-<UTC time>/")
     add_spec_arg(p)
     return p
 
@@ -178,6 +182,8 @@ def _warn(warnings, log) -> None:
 
 def run(args) -> int:
     from ._validate import check_args
+    if args.write_spec and not args.out:         # the overlay goes in a folder: a new one under out/ (printed)
+        args.out = default_out_path("identify")
     check_args(args)
     import json
     from pathlib import Path
@@ -236,8 +242,9 @@ def run(args) -> int:
     out["coherence_mean"] = {"input": "e" if e is not None else "u", "band_Hz": [0.0, band_hi], **coh}
     if args.write_spec:
         text = overlay_text(res, spec, log_name=Path(args.log).name)
-        Path(args.write_spec).write_text(text, encoding="utf-8")
-        out["spec_overlay"] = str(args.write_spec)
+        Path(args.out).mkdir(parents=True, exist_ok=True)      # checked creatable by check_args
+        (Path(args.out) / "spec.toml").write_text(text, encoding="utf-8")
+        out["spec_overlay"] = str(Path(args.out) / "spec.toml")
         out["spec_overlay_note"] = ("the overlay maps A[1,2], A[3,0], A[3,3], B[3] to spec fields"
                                     + (" (the viscous part and both Coulomb levels to motor_friction)" if args.friction
                                        else "") + "; the coupling length c (A[1,0], A[1,3], B[1]) has no spec field "
@@ -272,7 +279,7 @@ def run(args) -> int:
             print(f"    {k:7s} {ref.A[i, j]:12.6g}")
         print(f"    B[3]    {ref.B[3, 0]:12.6g}")
     if "coupling_length_m" in res.parameters:
-        print("  (coupling_length_m c: x'' = (g theta - c theta'')/rf; no spec field, not written to --write-spec)")
+        print("  (coupling_length_m c: x'' = (g theta - c theta'')/rf; no spec field, not in --write-spec's overlay)")
     print(f"  fit ({res.fit_kind}): x {res.fit_percent['x']:.1f} %, theta {res.fit_percent['theta']:.1f} %")
     det = res.details
     if "fit_linear_percent" in det:
@@ -291,7 +298,7 @@ def run(args) -> int:
         else:
             print(f"  coherence {name} -> {col}: mean {coh[col]:.3f} over 0-{band_hi:.3g} Hz (Welch, 8 or more averages)")
     if args.write_spec:
-        print(f"  spec overlay written to {args.write_spec}")
+        print(f"  spec overlay written to {out['spec_overlay']} (use --spec {out['spec_overlay']})")
     if args.out:
         print(f"  wrote {Path(args.out) / 'result.json'}" + (f" and {Path(args.out) / 'coherence.png'}" if coh_png else ""))
     if res.warnings:
@@ -352,8 +359,9 @@ def _run_ball(args, spec, meta, data, angle: str, vf: float) -> int:
                                  log_name=Path(args.log).name, base=str(Path(args.spec).resolve()) if args.spec and
                                  Path(args.spec).exists() else (args.spec or "default"),
                                  prediction_fit_pct=res.prediction_fit_pct.get("10"))
-        Path(args.write_spec).write_text(text, encoding="utf-8")
-        out["spec_overlay"] = str(args.write_spec)
+        Path(args.out).mkdir(parents=True, exist_ok=True)      # checked creatable by check_args
+        (Path(args.out) / "spec.toml").write_text(text, encoding="utf-8")
+        out["spec_overlay"] = str(Path(args.out) / "spec.toml")
     if args.out:
         d = Path(args.out)
         d.mkdir(parents=True, exist_ok=True)
@@ -383,7 +391,7 @@ def _run_ball(args, spec, meta, data, angle: str, vf: float) -> int:
     print(f"  the same predictor without the beam angle (k = 0): {bf}")
     print(f"  prediction noise (innovation std) {1e3 * res.details['innovation_std_m']:.3g} mm")
     if args.write_spec:
-        print(f"  spec overlay written to {args.write_spec}")
+        print(f"  spec overlay written to {out['spec_overlay']} (use --spec {out['spec_overlay']})")
     if args.out:
         print(f"  wrote {Path(args.out) / 'result.json'}")
     if res.warnings:

@@ -17,16 +17,18 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
                     "source = imported, the original file, the mapping and the log's input (beam_angle, theta or u), "
                     "and that none of this project's rig chain (filters, calibrations) applies. A ballbeam run log "
                     "given with no --map, --scale, --dt or --resample-dt is copied unchanged. Fields: " + fields)
-    p.add_argument("src", metavar="SRC", help="the foreign log (or a ballbeam run log)")
-    p.add_argument("--out", metavar="DIR", required=True, help="write DIR/run.csv and DIR/run.meta.json")
+    p.add_argument("src", metavar="SRC", help="the input: the foreign log (or a ballbeam run log)")
+    p.add_argument("--out", metavar="DIR", required=True,
+                   help="folder to write run.csv and run.meta.json into: a new or empty one (--overwrite: a non-empty one)")
     p.add_argument("--map", action="append", default=[], metavar="FIELD=COLUMN,...",
                    help="which column is which field: a header name, or col0, col1, ... for a file without a header; "
                         "repeatable (default: the columns named like the fields)")
     p.add_argument("--scale", action="append", default=[], metavar="FIELD=FACTOR,...",
                    help="multiply a field by FACTOR to get SI units: a number or one of "
-                        + ", ".join(UNIT_FACTORS) + " (e.g. x=mm, beam_angle=deg); repeatable")
+                        + ", ".join(UNIT_FACTORS) + " (e.g. x=mm, beam_angle=deg); repeatable (default: none, the "
+                        "fields as they are)")
     p.add_argument("--dt", type=float, default=None, metavar="S",
-                   help="the sample step in seconds, for a log without a time column")
+                   help="the sample step in seconds, for a log without a time column (default: none, the log's t)")
     p.add_argument("--resample-dt", type=float, default=None, metavar="S",
                    help="the uniform grid's step in seconds (linear interpolation); default: the log's own step when "
                         "its steps are even, else its mean step")

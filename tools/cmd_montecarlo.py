@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from ._args import add_spec_arg
+from ._args import add_out_arg, add_physics_dt_arg, add_spec_arg, add_workers_arg
 from ._progress import progress_bar
 
 
@@ -28,18 +28,17 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
                    help="reference step (m) (default 0.2; on a lever-arm spec 0.1, about half its 0.19 m travel)")
     p.add_argument("--spread", type=float, default=1.0, help="scale all relative standard deviations by this")
     p.add_argument("--seed", type=int, default=0, help="seed of the parameter draws and the noise")
-    p.add_argument("--threads", type=int, default=0, help="batch threads (0: all cores)")
-    p.add_argument("--physics-dt", type=float, default=None, metavar="S",
-                   help="physics step of the twins (s), a divisor of the control period "
-                        "(default: the spec's sampling.physics_dt_s: 0.25 ms on the thesis' rig, 1 ms on the BB01)")
+    add_physics_dt_arg(p, "the twins", extra="--physics-dt 0.001 about halves the time")
     p.add_argument("--deadzone-comp", choices=["on", "off"], default=None,
                    help="compensate the motor's dead zone with the Table 6.2 lookup (Sec. 6.3) (default on; "
                         "a lever-arm spec's LQR has none, and refuses the option)")
     p.add_argument("--engine", choices=["local", "ray"], default="local",
                    help="local: one mujoco.batch here; ray: Ray tasks of batched chunks with per-simulation seeds "
                         "(the runs of `ballbeam robustness --families parameters`, not the local engine's draws)")
-    p.add_argument("--workers", type=int, default=0, help="Ray CPUs with --engine ray (0: all cores here)")
-    p.add_argument("--address", default=None, help="with --engine ray: join this Ray cluster (default: a local one)")
+    add_workers_arg(p)
+    p.add_argument("--address", default=None,
+                   help="with --engine ray: join this Ray cluster (e.g. HEAD:6379 or 'auto') (default: start a local one)")
+    add_out_arg(p, "runs.csv (one row per twin: its parameters and metrics) and summary.json (the --json object)")
     p.add_argument("--json", action="store_true",
                    help="print the summary as one JSON object: the perturbation, the fractions settled and off the "
                         "beam, and per metric the median, 5 and 95 %% points, maximum and bad extreme (worst)")
@@ -105,12 +104,14 @@ def run(args) -> int:
     else:
         with progress_bar(f"{args.nsim} twins", unit="step", enabled=not args.no_progress) as bar:
             res = monte_carlo(spec, args.controller if lever else design, nsim=args.nsim, duration_s=args.duration,
-                              reference_m=args.reference, perturbation=pert, seed=args.seed, nthread=args.threads,
+                              reference_m=args.reference, perturbation=pert, seed=args.seed, nthread=args.workers,
                               deadzone_comp=deadzone, physics_dt_s=h, progress=bar)
     out = {"controller": args.controller, "perturbation": asdict(pert), **res.summary()}
     for k, v in out.items():
         if isinstance(v, dict) and "median" in v and k in res.metrics:
             v["worst"] = worst(k, res.metrics[k])
+    if args.out:
+        _write_out(args.out, res, out)
     if args.json:
         print(json.dumps(out))
         return 0
@@ -125,7 +126,31 @@ def run(args) -> int:
             label = {"max": "max", "min": "min", "abs": "max |.|", "count": "max"}[WORST.get(k, "max")]
             print(f"  {k:22s} median {v['median']:9.4f}   5-95 % [{v['p5']:9.4f}, {v['p95']:9.4f}]   "
                   f"{label:>7s} {v['worst']:9.4f}")
+    if args.out:
+        print(f"  wrote {args.out}/runs.csv and {args.out}/summary.json")
     return 0
+
+
+def _write_out(folder, res, summary: dict) -> None:
+    """``DIR/runs.csv`` (one row per twin: ``sim``, its parameters, its metrics; an undefined metric is an
+    empty cell) and ``DIR/summary.json`` (the ``--json`` object)."""
+    import csv
+    import math
+    from pathlib import Path
+
+    d = Path(folder)
+    d.mkdir(parents=True, exist_ok=True)      # checked creatable by check_args
+    cols = list(res.parameters) + list(res.metrics)
+    with open(d / "runs.csv", "w", encoding="utf-8", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["sim", *cols])
+        for i in range(res.nsim):
+            row = [i]
+            for k in cols:
+                v = float((res.parameters.get(k) if k in res.parameters else res.metrics[k])[i])
+                row.append(repr(v) if math.isfinite(v) else "")
+            w.writerow(row)
+    (d / "summary.json").write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
 
 
 def _check_ray(args) -> None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._args import add_spec_arg
+from ._args import add_physics_dt_arg, add_save_arg, add_spec_arg
 
 
 def add_parser(sub, name: str) -> argparse.ArgumentParser:
@@ -12,13 +12,12 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
         name, help="the plant's motor curve (steady beam speed per voltage) beside Table 6.2",
         description="Hold each voltage of Table 6.2 on the motor of the chosen plant, from rest, with the beam free "
                     "to turn (the ball taken out), and print the steady speed beside the table's, in the rig's sign. "
-                    "A row passes within max(10 %%, 0.01 rad/s).")
+                    "A row passes within max(10 %, 0.01 rad/s).")
     p.add_argument("--plant", choices=["twin", "nonlinear"], default="twin", help="the plant (default twin)")
-    p.add_argument("--physics-dt", type=float, default=None, metavar="S",
-                   help="physics step (s), a divisor of the control period (default: the plants' default)")
+    add_physics_dt_arg(p, "the plant")
     p.add_argument("--json", action="store_true",
                    help='print {"rows": [{"voltage_V", "speed_rad_s", "table_speed_rad_s", ...}], ...}')
-    p.add_argument("--plot", metavar="FILE.png", default=None, help="write a PNG of the curve and each row's error")
+    add_save_arg(p, "a PNG of the curve and each row's error", metavar="FILE.png")
     p.add_argument("--no-progress", action="store_true",
                    help="no progress on stderr (a bar on a terminal, else a line every 5 s)")
     add_spec_arg(p)
@@ -34,9 +33,9 @@ def run(args) -> int:
     from ._validate import check_args, check_spec_rate, physics_dt
     from .cli import UserError
 
-    if args.plot is not None and Path(args.plot).suffix.lower() != ".png":
-        raise UserError(f"--plot writes a PNG: give a .png file name, got {args.plot!r}")
-    check_args(args)        # the --plot path writable and not clobbered, before anything runs
+    if args.save is not None and Path(args.save).suffix.lower() != ".png":
+        raise UserError(f"--save writes a PNG: give a .png file name, got {args.save!r}")
+    check_args(args)        # the --save path writable and not clobbered, before anything runs
     spec = load_spec(args.spec)
     h = physics_dt(args.physics_dt, check_spec_rate(spec))
 
@@ -45,9 +44,9 @@ def run(args) -> int:
     from ._progress import progress_bar
     with progress_bar("motor-curve", unit="row", enabled=not args.no_progress) as bar:
         c = motor_curve(spec, args.plant, physics_dt_s=h, progress=bar)
-    if args.plot:
-        Path(args.plot).parent.mkdir(parents=True, exist_ok=True)   # checked creatable by check_args
-        plot_motor_curve(c, args.plot)
+    if args.save:
+        Path(args.save).parent.mkdir(parents=True, exist_ok=True)   # checked creatable by check_args
+        plot_motor_curve(c, args.save)
     obj = c.to_json()
     if args.json:
         print(json.dumps(obj))
@@ -59,6 +58,6 @@ def run(args) -> int:
               f"{'' if e < 1 else '  OUT'}")
     print(f"largest error {obj['max_error_over_tolerance']:.2f} of its tolerance (max(10 %, 0.01 rad/s)); "
           f"{'every row within it' if obj['all_within_tolerance'] else 'some rows outside it'}")
-    if args.plot:
-        print(f"plot: {args.plot}")
+    if args.save:
+        print(f"plot: {args.save}")
     return 0

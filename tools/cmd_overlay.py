@@ -25,9 +25,11 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
                                    "the twin and the rig: the same plots hold both, the 3D rig shows the twin's "
                                    "ghost over the measured pose, and the residuals (rig - twin) are plotted; "
                                    "their RMS is printed. Headless by default: writes LOG.rrd.")
-    p.add_argument("log", metavar="LOG.csv", help="the run log (ballbeam rig run, or ballbeam simulate --out)")
+    p.add_argument("log", metavar="LOG.csv", help="the input: a run log (DIR/run.csv of ballbeam rig run --out DIR, or "
+                                                  "of ballbeam simulate --out DIR)")
     p.add_argument("other", metavar="OTHER.csv", nargs="?", default=None,
-                   help="a second run log to overlay in the twin's place (e.g. two twin runs) instead of a twin replay")
+                   help="a second run log to overlay in the twin's place (e.g. two twin runs) instead of a twin replay "
+                        "(default: none, the twin replay of --twin)")
     p.add_argument("--twin", choices=["shadow", "closed-loop"], default="shadow",
                    help="shadow: the twin fed the log's motor voltage (the gap is model error); closed-loop: the "
                         "twin running the logged controller on the logged reference (the gap is performance); "

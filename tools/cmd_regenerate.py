@@ -17,12 +17,12 @@ def add_parser(subparsers, name: str) -> argparse.ArgumentParser:
                               description="Regenerate the MJCF model, the scene and the meshes from a rig spec "
                                           "(or, with --check, compare them with a regeneration and write nothing). "
                                           "A lever-arm spec (--spec bb01) has one file, bb01.xml.")
-    p.add_argument("--spec", default=None,
-                   help="rig spec file, or a built-in name (thesis, bb01: the folder's copy of that spec) (default: "
-                        "the folder's rig_spec.toml: the checkout's models/rig_spec.toml when run from a checkout, "
-                        "else the installed package's)")
-    p.add_argument("--out", default=None,
-                   help="models folder (default: the checkout's models/ when run from a checkout of the "
+    from ._args import add_spec_arg
+    add_spec_arg(p, extra="a built-in name means the models folder's own copy of that spec",
+                 default_text="the models folder's rig_spec.toml: the checkout's models/rig_spec.toml when run from a "
+                              "checkout, else the installed package's")
+    p.add_argument("--out", metavar="DIR", default=None,
+                   help="the models folder to write (default: the checkout's models/ when run from a checkout of the "
                         "repository, else the installed ballbeam.models package)")
     p.add_argument("--check", action="store_true",
                    help="write nothing; list the files that differ from a regeneration, exit 1 if any does")

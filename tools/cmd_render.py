@@ -3,7 +3,7 @@
 Simulates the scenario first (the same options as ``simulate``), then renders frames sampled
 from the run at ``--fps`` (independent of the 1 ms physics step) with MuJoCo's renderer in an
 EGL context (no display needed) and writes an H.264 MP4 with imageio-ffmpeg's ffmpeg.
-``--log`` renders a recorded run log instead (a rig's: its measured motion); ``--compare``
+``--log`` renders a recorded run log (an input) instead (a rig's: its measured motion); ``--compare``
 renders a second controller on the same scenario beside the first.
 """
 
@@ -13,7 +13,7 @@ import argparse
 import os
 import sys
 
-from ._args import add_controller_args, add_spec_arg
+from ._args import add_controller_args, add_save_arg, add_spec_arg, default_out_path
 from .cmd_simulate import add_scenario_args
 
 
@@ -36,9 +36,9 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
     add_controller_args(p)
     add_scenario_args(p)
     v = p.add_argument_group("video")
-    v.add_argument("-o", "--output", default=None, metavar="FILE.mp4",
-                   help="the video to write (default run.mp4; with --stereo run_LR.mp4, and a name without a "
-                        "side-by-side tag (LR, SBS, 3Dh) gets _LR added, which VR players look for)")
+    add_save_arg(v, "the video", metavar="FILE.mp4",
+                 default_text="a new out/render-<UTC time>.mp4; with --stereo a name without a side-by-side tag "
+                              "(LR, SBS, 3Dh) gets _LR added, which VR players look for")
     v.add_argument("--camera", default="three_quarter",
                    choices=["three_quarter", "front", "top", "follow", "ball_track"],
                    help="camera (default three_quarter; follow: keeps the ball in the middle)")
@@ -62,9 +62,10 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
     v.add_argument("--no-progress", action="store_true",
                    help="no progress on stderr (a bar on a terminal, else a line every 5 s)")
     v.add_argument("--log", action="append", metavar="RUN.csv",
-                   help="render this run log (a rig's or the twin's) instead of simulating; twice: side by side")
+                   help="an input: render this run log (a rig's or the twin's) instead of simulating; twice: side by "
+                        "side (default: none, simulate the scenario)")
     v.add_argument("--compare", metavar="PRESET_OR_FILE",
-                   help="a second controller on the same scenario, rendered beside the first")
+                   help="a second controller on the same scenario, rendered beside the first (default: none)")
     add_spec_arg(p)
     return p
 
@@ -101,15 +102,15 @@ def run(args) -> int:
         size = args.size or (2560, 720)
         if size[0] % 4:
             raise UserError(f"--stereo needs a width that is a multiple of 4 (two even eyes), got {size[0]}")
-        output = stereo_name(args.output or "run.mp4")
-        if args.output and str(output) != args.output:
+        output = stereo_name(args.save or default_out_path("render", ".mp4"))
+        if args.save and str(output) != args.save:
             print(f"note: writing {output} (the _LR tag tells VR players it is side-by-side stereo)",
                   file=sys.stderr)
     else:
-        ipd, size, output = None, args.size or (1280, 720), args.output or "run.mp4"
+        ipd, size, output = None, args.size or (1280, 720), args.save or default_out_path("render", ".mp4")
     w, h = size
     from ._validate import check_output_file
-    check_output_file(output, "-o/--output", overwrite=args.overwrite)   # the name actually written (stereo, default)
+    check_output_file(output, "--save", overwrite=args.overwrite)   # the name actually written (stereo, default)
     try:
         check_gl()   # before anything else imports mujoco, and before simulating
         from ballbeam.models.model import load_model
@@ -122,6 +123,8 @@ def run(args) -> int:
         else:
             trs = _simulate(args, spec)
         sim_s = time.perf_counter() - t0
+        if not args.save:
+            print(f"render: no --save given: writing {output}", file=sys.stderr, flush=True)
         with progress_bar(f"render {os.path.basename(str(output))}", unit="frame",
                           enabled=not args.no_progress) as bar:
             res = render_video(trs, output, model=model, camera=args.camera, size=(w, h), fps=args.fps,

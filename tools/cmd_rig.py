@@ -77,22 +77,24 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
                         "beam is level the loop starts without waiting for Enter (needed when standard input "
                         "is not a terminal; a ball not within the travel limit stops the loop's first sample); "
                         "default off: wait for Enter")
-    r.add_argument("--log", metavar="FILE",
-                   help="run log CSV, with its metadata in FILE's .meta.json beside it (default a new "
-                        "rig-run-<UTC time>.csv in the current folder)")
+    r.add_argument("--out", metavar="DIR", default=None,
+                   help="folder to write the run into: DIR/run.csv (the run log), DIR/run.meta.json (its metadata) "
+                        "and, with --rerun save, DIR/run.rrd; a new or empty one (--overwrite: a non-empty one) "
+                        "(default: a new out/rig-run-<UTC time>/)")
     r.add_argument("--overwrite", action="store_true",
-                   help="replace an existing --log, and the .rrd of --rerun save (default: refuse)")
-    r.add_argument("--no-log", action="store_true", help="write no log")
+                   help="write into a non-empty --out, replacing its run.csv, run.meta.json and run.rrd "
+                        "(default: refuse)")
+    r.add_argument("--no-log", action="store_true",
+                   help="write no run log (DIR/run.csv and its sidecar); --rerun save still writes DIR/run.rrd")
     r.add_argument("--json", action="store_true", help="print the run's metrics and timing as one JSON object")
     v = r.add_argument_group("live view (Rerun)")
     v.add_argument("--rerun", nargs="?", const="save", choices=["save", "serve", "spawn"], default=None,
-                   help="stream the rig and its twin to Rerun: save (an .rrd, default), serve (web viewer on "
-                        "localhost), spawn (native viewer)")
+                   help="stream the rig and its twin to Rerun: save (DIR/run.rrd; --rerun alone), serve (web viewer "
+                        "on localhost), spawn (native viewer) (default: no stream)")
     v.add_argument("--rerun-twin", choices=["shadow", "closed-loop", "both", "none"], default="shadow",
                    help="shadow: the twin fed the rig's voltage (model error); closed-loop: the twin running the "
                         "same controller and reference (performance); both: the shadow twin as the ghost (twin/...) "
                         "and the closed-loop twin's signals beside it (closed_loop/...)")
-    v.add_argument("--rerun-file", metavar="FILE.rrd", default=None, help="for --rerun save (default: the log's name with .rrd)")
     v.add_argument("--rerun-rate", type=float, default=100.0, help="rows per second streamed (default 100)")
     v.add_argument("--rerun-resync", type=float, default=0.0, metavar="S",
                    help="put the shadow twin back on the rig's measured state every S seconds (a fit over the last "
@@ -158,19 +160,14 @@ def _stopped_before(reason: str) -> int:
     return signal_exit_status(reason) or 1
 
 
-def default_log_name(folder=".") -> str:
-    """A new log name: ``rig-run-<UTC time>.csv``, with a counter if that exists already."""
-    import datetime
-    from pathlib import Path
-
-    from ballbeam.models.runlog import meta_path
-    stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%d-%H%M%S")
-    for i in range(1000):
-        p = Path(folder) / (f"rig-run-{stamp}.csv" if i == 0 else f"rig-run-{stamp}-{i}.csv")
-        if not p.exists() and not meta_path(p).exists():
-            return str(p)
-    from .cli import UserError
-    raise UserError("cannot find a free rig-run-*.csv name in the current folder: give --log")
+def run_folder(args) -> str | None:
+    """The folder ``rig run`` writes (DIR/run.csv, DIR/run.meta.json, DIR/run.rrd): ``--out``, or a new
+    ``out/rig-run-<UTC time>/`` (:func:`~ballbeam.tools._args.default_out_path`); None where nothing is written
+    (``--no-log`` without ``--rerun save``)."""
+    if args.no_log and args.rerun != "save":
+        return None
+    from ._args import default_out_path
+    return args.out or default_out_path("rig-run")
 
 
 def _validate_run(args, spec, dt):
@@ -201,15 +198,19 @@ def _validate_run(args, spec, dt):
         raise UserError("a BB01 on a board levels its beam, then waits for Enter once you have placed the ball, "
                         "and standard input is not a terminal: run it from one, or give --ball-placed if the ball "
                         "is already where the run should start")
-    log = None
-    if not args.no_log:
-        log = args.log or default_log_name()
-        check_log_path(log, overwrite=args.overwrite)
-    rrd = None
-    if args.rerun == "save":
-        from pathlib import Path
-        rrd = args.rerun_file or str(Path(log or "rig-run.csv").with_suffix(".rrd"))
-        V.check_output_file(rrd, "--rerun-file", overwrite=args.overwrite)   # the one check: no clobbering
+    from pathlib import Path
+    folder = run_folder(args)
+    if folder is None and args.out:
+        raise UserError("--out: --no-log without --rerun save writes nothing there; drop --out or --no-log")
+    log = rrd = None
+    if folder is not None:
+        V.check_output_dir(folder, "--out", overwrite=args.overwrite)      # the one check: no clobbering
+        if not args.no_log:
+            log = str(Path(folder) / "run.csv")
+            check_log_path(log, overwrite=args.overwrite)
+        if args.rerun == "save":
+            rrd = str(Path(folder) / "run.rrd")
+            V.check_output_file(rrd, "--out", overwrite=args.overwrite)
     return limits, log, rrd
 
 
@@ -273,6 +274,9 @@ def _run(args) -> int:
         except ValueError as exc:
             raise UserError(f"--cpu: {exc}") from None
     ctrl, desc = controller_from_args(args, spec, dt, vlim)
+    if rrd is not None:                  # every check is done: the --out folder the recording goes into
+        from pathlib import Path
+        Path(rrd).parent.mkdir(parents=True, exist_ok=True)
     streamer = _start_streamer(args, spec, dt, ctrl, rrd, others)   # before any board: no window with one open
     try:
         with _supervisor() as sup:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from ._args import add_out_arg, add_physics_dt_arg, add_spec_arg, add_workers_arg
+
 
 def add_parser(sub, name: str) -> argparse.ArgumentParser:
     p = sub.add_parser(
@@ -12,8 +14,7 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
         description="Runs NSIM perturbed twins per controller and family (parameters, noise, delay, quantisation, "
                     "friction, all), writes runs.csv (one row per simulation), leaderboard.md and box plots "
                     "into --out. Each simulation draws from its own seed, so the rows do not depend on the engine. "
-                    "--spec bb01 runs Quanser's lever-arm BB01 twins (its own controllers, step and 1 ms physics).",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                    "--spec bb01 runs Quanser's lever-arm BB01 twins (its own controllers, step and 1 ms physics).")
     p.add_argument("--controllers", default=None,
                    help="comma list: presets, pid, mpc, feedback-linearisation, sliding-mode, design JSON files; "
                         "a lever-arm spec (bb01): lqr, lqr-ee222, its design JSON files "
@@ -27,22 +28,18 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="study seed: each simulation draws from SeedSequence(seed, (family, sim))")
     p.add_argument("--engine", choices=["local", "ray"], default="local",
                    help="local: mujoco.batch threads here; ray: Ray tasks, one batched chunk each")
-    p.add_argument("--workers", type=int, default=0, help="threads (local) or Ray CPUs (0: all cores here)")
+    add_workers_arg(p)
     p.add_argument("--address", default=None,
-                   help="join this Ray cluster (e.g. HEAD:6379 or 'auto'); default: start a local one")
+                   help="with --engine ray: join this Ray cluster (e.g. HEAD:6379 or 'auto') (default: start a local one)")
     p.add_argument("--chunk-size", type=int, default=None,
                    help="simulations per chunk (default: all of a controller and family locally, nsim/workers on Ray)")
-    p.add_argument("--physics-dt", type=float, default=None, metavar="S",
-                   help="physics step of the twins (s), a divisor of the control period "
-                        "(default: the spec's sampling.physics_dt_s: 0.25 ms on the thesis' rig, 1 ms on the BB01); "
-                        "with the delay family it must divide 1 ms")
-    p.add_argument("--out", required=True, help="folder for runs.csv, leaderboard.md and the plots")
+    add_physics_dt_arg(p, "the twins", extra="with the delay family it must divide 1 ms")
+    add_out_arg(p, "runs.csv, leaderboard.md and the plots", required=True)
     p.add_argument("--overwrite", action="store_true", help="write into a non-empty --out (default: refuse)")
     p.add_argument("--no-plots", action="store_true", help="skip the box plots")
     p.add_argument("--json", action="store_true", help="print one JSON object (wall_time_s, engine, leaderboard)")
     p.add_argument("--no-progress", action="store_true",
                    help="no progress on stderr (a bar on a terminal, else a line every 5 s)")
-    from ._args import add_spec_arg
     add_spec_arg(p)
     return p
 

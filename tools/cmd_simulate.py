@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from ._args import add_controller_args, add_spec_arg, parse_numbers
+from ._args import add_controller_args, add_out_arg, add_physics_dt_arg, add_spec_arg, parse_numbers
 
 CHAIN_FLAGS = ("dac", "command_limit", "command_filter", "amplifier_limit", "friction", "inductance",
                "sensor_filter", "adc", "encoder", "noise")
@@ -24,15 +24,14 @@ def add_scenario_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--duration", type=float, default=20.0, help="run length (s)")
     g.add_argument("--x0", type=float, default=0.0, help="initial ball position (m)")
     g.add_argument("--push", metavar="TIME,FORCE[,DURATION]",
-                   help="push the ball along the beam: at TIME s with FORCE N for DURATION s (default 0.05)")
+                   help="push the ball along the beam: at TIME s with FORCE N for DURATION s (0.05 s when not given) "
+                        "(default: no push)")
     g.add_argument("--excitation", metavar="FILE_OR_SPEC",
                    help="excitation added to the controller output (V): a CSV/text file of one value per "
-                        "sample (or an 'e' column), or a generator spec of ballbeam.control.excitation")
+                        "sample (or an 'e' column), or a generator spec such as thesis:5.3.1,rms=1 or "
+                        "noise:rms=1,cutoff=12,order=8 (docs/identification.md) (default: none)")
     g.add_argument("--dt", type=float, default=None, help="control period (s); default 1/spec control rate (1 kHz)")
-    g.add_argument("--physics-dt", type=float, default=None, metavar="S",
-                   help="physics step of the twin and the nonlinear plant (s), a divisor of the control period; "
-                        "default the spec's sampling.physics_dt_s: 0.25 ms on the thesis' rig, 1 ms on the BB01 "
-                        "(docs/physics.md)")
+    add_physics_dt_arg(g)
     g.add_argument("--delay", type=float, default=0.0, help="computation delay (s), a multiple of the physics step")
     g.add_argument("--voltage-limit", type=float, default=None,
                    help="controller's voltage limit (V); default the motor's 24 V (thesis simulations: 4.5)")
@@ -97,7 +96,7 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
                    help="twin: the MuJoCo model with the rig's signal chain; nonlinear: the thesis' equations "
                         "(Sec. 3.3); linear: the linearised model (Sec. 3.4)")
     add_scenario_args(p)
-    p.add_argument("--out", metavar="DIR", help="write run.csv (the run log) and run.png there")
+    add_out_arg(p, "run.csv and run.meta.json (the run log) and run.png")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     add_spec_arg(p)
     return p

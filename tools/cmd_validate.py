@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from ._args import add_physics_dt_arg, add_save_arg, add_spec_arg
+
 
 def add_parser(subparsers, name: str) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
@@ -11,13 +13,11 @@ def add_parser(subparsers, name: str) -> argparse.ArgumentParser:
         description="Finite-difference linearisation of the MuJoCo model at the level equilibrium, set "
                     "against the analytic 4-state model (physical and thesis sign of the coupling), and "
                     "nonlinear responses for beam amplitudes 5-40 deg, open loop and closed loop.")
-    p.add_argument("--spec", default=None, help="rig spec file (default: the bundled spec)")
+    add_spec_arg(p)
     p.add_argument("--preset", default="5.3.1", help="state-feedback preset of the closed-loop sweep (default 5.3.1)")
-    p.add_argument("--physics-dt", type=float, default=None, metavar="S",
-                   help="physics step of the 'as run' linearisation (s), a divisor of the control period "
-                        "(default: the spec's sampling.physics_dt_s)")
+    add_physics_dt_arg(p, "the 'as run' linearisation")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--plot", metavar="FILE", default=None, help="write a PNG of the errors and responses")
+    add_save_arg(p, "a PNG of the errors and responses", metavar="FILE.png")
     p.add_argument("--no-progress", action="store_true",
                    help="no progress on stderr (a bar on a terminal, else a line every 5 s)")
     return p
@@ -39,6 +39,8 @@ def run(args) -> int:
 
     spec = load_spec(args.spec)
     if spec.layout == "lever_arm":      # Quanser's BB01 (--spec bb01)
+        if args.save:
+            raise UserError(f"--save: the lever-arm report ({args.spec}) has no plot; drop --save")
         from ._lever import run_validate
         return run_validate(args, spec)
     if args.preset not in PRESETS or PRESETS[args.preset].structure != "state_feedback":
@@ -48,12 +50,12 @@ def run(args) -> int:
     h = physics_dt(args.physics_dt, check_spec_rate(spec))
     from ._progress import progress_bar
     with progress_bar("validate-linearisation", unit="part", enabled=not args.no_progress) as bar:
-        rep = validate.report(spec, preset_name=args.preset, with_traces=bool(args.plot), physics_dt_s=h,
+        rep = validate.report(spec, preset_name=args.preset, with_traces=bool(args.save), physics_dt_s=h,
                               progress=bar)
-    if args.plot:
+    if args.save:
         from pathlib import Path
-        Path(args.plot).parent.mkdir(parents=True, exist_ok=True)   # checked creatable by check_args
-        validate.plot(rep, args.plot)
+        Path(args.save).parent.mkdir(parents=True, exist_ok=True)   # checked creatable by check_args
+        validate.plot(rep, args.save)
     rep.pop("_traces", None)
     if args.json:
         print(json.dumps(rep))
@@ -85,6 +87,6 @@ def run(args) -> int:
     print(f"5 % passed: open loop at {show(rep['open_loop_passes_5pct_at_deg'])}, closed loop at "
           f"{show(rep['closed_loop_passes_5pct_at_deg'])} (against MuJoCo's own linearisation at "
           f"{show(rep['closed_loop_vs_mujoco_linear_passes_5pct_at_deg'])})")
-    if args.plot:
-        print(f"plot: {args.plot}")
+    if args.save:
+        print(f"plot: {args.save}")
     return 0

@@ -73,11 +73,47 @@ def check_address(address: str, timeout_s: float = 3.0) -> None:
         raise EngineError(f"--address {address!r}: expected HOST:PORT (the head's GCS port, 6379 by default), "
                           f"ray://HOST:PORT or auto")
     try:
-        with socket.create_connection((host, int(port)), timeout=timeout_s):
-            pass
+        with socket.create_connection((host, int(port)), timeout=timeout_s) as sock:
+            grpc = _answers_http2(sock, timeout_s)
     except OSError as exc:
         raise EngineError(f"--address {address}: no Ray head answers there ({exc.strerror or exc}); "
                           f"start one with `ray start --head`") from None
+    if not grpc:      # Ray would retry its GCS there for minutes, logging a line every few seconds
+        raise EngineError(f"--address {address}: something answers there, but not a Ray head (no gRPC reply); "
+                          f"give the head's GCS port (6379 by default), or start one with `ray start --head`")
+
+
+#: An HTTP/2 client's connection preface and an empty SETTINGS frame (RFC 9113, sec. 3.4 and 6.5)
+_H2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0, 0, 0])
+
+
+def _answers_http2(sock, timeout_s: float) -> bool:
+    """Whether the server on ``sock`` speaks HTTP/2, as Ray's GCS (a gRPC server) does: its first frame
+    after the client's preface is a SETTINGS frame (type 4). An HTTP/1 server, a plain TCP service or a
+    port that accepts and stays silent does not."""
+    sock.settimeout(timeout_s)
+    try:
+        sock.sendall(_H2_PREFACE)
+        head = b""
+        while len(head) < 9:
+            chunk = sock.recv(9 - len(head))
+            if not chunk:
+                return False
+            head += chunk
+    except OSError:
+        return False
+    return head[3] == 4
+
+
+def _quiet_ray() -> None:
+    """Ray's Python INFO lines off the terminal (``Connecting to existing Ray cluster ...``): a failure is the
+    one EngineError line; Ray's logs stay in its session folder. A level the user set is kept. (Its C++ core
+    warns only while it retries an unreachable GCS, which :func:`check_address` refuses first.)"""
+    import logging
+
+    log = logging.getLogger("ray")
+    if log.level == logging.NOTSET:
+        log.setLevel(logging.ERROR)
 
 
 def _import_ray():
@@ -101,8 +137,10 @@ def run_ray(tasks: list[ChunkTask], workers: int, address: str | None = None, *,
         if ray.is_initialized():
             pass          # a connection this process already holds (a notebook, the tests' cluster)
         elif address:
-            ray.init(address=address, log_to_driver=False, include_dashboard=False)
+            _quiet_ray()
+            ray.init(address=address, log_to_driver=False, include_dashboard=False, logging_level="ERROR")
         else:
+            _quiet_ray()
             ray.init(num_cpus=workers, log_to_driver=False, include_dashboard=False, configure_logging=False)
             started = True
     except Exception as exc:   # Ray raises ConnectionError, ValueError, RuntimeError... for a bad cluster
