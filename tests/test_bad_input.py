@@ -37,6 +37,10 @@ def _setup(d: Path) -> None:
     (d / "adir").mkdir()
     (d / "full").mkdir()
     (d / "full" / "run.csv").write_text(SENTINEL)
+    (d / "sidecar_only").mkdir()
+    (d / "sidecar_only" / "run.meta.json").write_text(SENTINEL)
+    (d / "rrddir").mkdir()
+    (d / "rrddir" / "run.rrd").mkdir()
     (d / "sidecar.rrd").write_text(SENTINEL)
     (d / "ro").mkdir()
     (d / "notutf8.toml").write_bytes(b"[overlay]\nbase = \"default\"\n# \xff\xfe\xfa\n")
@@ -83,13 +87,13 @@ CASES = [
     ("rig_watchdog_negative", Q4 + ["--watchdog-ms", "-1", "--no-log"], "watchdog"),
     ("rig_watchdog_nan", Q4 + ["--watchdog-ms", "nan", "--no-log"], "finite"),
     # --- rig run: logs and outputs ---------------------------------------------------------
-    ("rig_log_exists", Q4 + ["--log", "exists.csv"], "exists"),
-    ("rig_log_sidecar_exists", Q4 + ["--log", "exists"], "exists"),   # exists.meta.json is there
-    ("rig_log_is_dir", Q4 + ["--log", "adir"], "folder"),
-    ("rig_log_under_a_file", Q4 + ["--log", "notdir/run.csv"], "not a folder"),
-    ("rig_log_read_only_dir", Q4 + ["--log", "ro/run.csv"], "not writable"),
-    ("rig_rrd_exists_dir", VR + ["--no-log", "--rerun", "save", "--rerun-file", "adir"], "folder"),
-    ("rig_rrd_under_a_file", VR + ["--no-log", "--rerun", "save", "--rerun-file", "notdir/x.rrd"], "not a folder"),
+    ("rig_log_exists", Q4 + ["--out", "full"], "not empty"),               # full/run.csv is there
+    ("rig_log_sidecar_exists", Q4 + ["--out", "sidecar_only"], "not empty"),   # its run.meta.json is there
+    ("rig_out_is_a_file", Q4 + ["--out", "notdir"], "not a folder"),
+    ("rig_log_under_a_file", Q4 + ["--out", "notdir/run"], "not a folder"),
+    ("rig_log_read_only_dir", Q4 + ["--out", "ro/run"], "not writable"),
+    ("rig_rrd_exists_dir", VR + ["--no-log", "--rerun", "save", "--out", "rrddir", "--overwrite"], "folder"),
+    ("rig_rrd_under_a_file", VR + ["--no-log", "--rerun", "save", "--out", "notdir/x"], "not a folder"),
     # --- rig run: numbers -------------------------------------------------------------------
     ("rig_deadline_zero", Q4 + ["--deadline-ms", "0", "--no-log"], "deadline"),
     ("rig_deadline_huge", Q4 + ["--deadline-ms", "1e9", "--no-log"], "deadline"),
@@ -143,7 +147,7 @@ CASES = [
     ("compare_out_is_file", ["compare", "--out", "notdir"], "not a folder"),
     ("compare_fast_spec", ["compare", "--spec", "fast.toml"], "rate"),
     ("mc_memory", ["montecarlo", "--nsim", "100000", "--duration", "3600"], "GB"),
-    ("mc_threads_negative", ["montecarlo", "--threads", "-2"], "threads"),
+    ("mc_workers_negative", ["montecarlo", "--workers", "-2"], "workers"),
     ("mc_spread_nan", ["montecarlo", "--spread", "nan"], "finite"),
     ("rb_family", ["robustness", "--families", "gravity", "--out", "o"], "unknown gravity"),
     ("rb_out_file", ["robustness", "--out", "notdir"], "not a folder"),
@@ -151,8 +155,8 @@ CASES = [
     ("rb_address", ["robustness", "--engine", "ray", "--address", "127.0.0.1:1", "--out", "o"], "no Ray head"),
     ("rb_address_local", ["robustness", "--address", "127.0.0.1:1", "--out", "o"], "needs --engine ray"),
     ("mc_ray_address", ["montecarlo", "--engine", "ray", "--address", "nonsense"], "HOST:PORT"),
-    ("validate_plot_is_dir", ["validate-linearisation", "--plot", "adir"], "folder"),
-    ("validate_plot_under_file", ["validate-linearisation", "--plot", "notdir/p.png"], "not a folder"),
+    ("validate_plot_is_dir", ["validate-linearisation", "--save", "adir"], "folder"),
+    ("validate_plot_under_file", ["validate-linearisation", "--save", "notdir/p.png"], "not a folder"),
     # --- identify, overlay, calibrate, render, regenerate ----------------------------------------
     ("identify_meta_not_object", ["identify", "badmeta.csv"], "JSON object"),
     ("identify_meta_not_json", ["identify", "badjson.csv"], "JSON"),
@@ -165,35 +169,35 @@ CASES = [
     ("identify_fix_negative", ["identify", "sidecar.csv", "--fix", "R=-4.7"], "fix"),
     ("identify_fix_nan", ["identify", "sidecar.csv", "--fix", "R=nan"], "fix"),
     ("identify_feedback_huge", ["identify", "sidecar.csv", "--feedback", "1e308,1,1,1"], "typo"),
-    ("identify_write_spec_dir", ["identify", "sidecar.csv", "--write-spec", "adir"], "folder"),
+    ("identify_write_spec_dir", ["identify", "sidecar.csv", "--write-spec", "--out", "notdir"], "folder"),
     ("identify_out_is_file", ["identify", "sidecar.csv", "--out", "notdir"], "not a folder"),
     ("overlay_meta_not_object", ["overlay", "badmeta.csv", "--save", "o.rrd"], "JSON object"),
     ("overlay_save_is_dir", ["overlay", "sidecar.csv", "--save", "adir"], "folder"),
     ("overlay_resync_negative", ["overlay", "sidecar.csv", "--save", "o.rrd", "--resync", "-1"], "resync"),
-    ("calibrate_sweep_out_dir", ["calibrate", "deadzone", "badmeta.csv", "--out", "adir"], "folder"),
+    ("calibrate_sweep_out_dir", ["calibrate", "deadzone", "badmeta.csv", "--save", "adir"], "folder"),
     ("calibrate_gravity_nan", ["calibrate", "pendulum", "--period", "1.4", "--pivot-to-com", "0.3",
                                "--mass", "1", "--gravity", "nan"], "finite"),
-    ("render_output_is_dir", ["render", "-o", "adir"], "folder"),
-    ("render_output_under_file", ["render", "-o", "notdir/v.mp4"], "not a folder"),
+    ("render_output_is_dir", ["render", "--save", "adir"], "folder"),
+    ("render_output_under_file", ["render", "--save", "notdir/v.mp4"], "not a folder"),
     ("render_fps_inf", ["render", "--fps", "inf"], "finite"),
     ("regenerate_out_is_file", ["regenerate-models", "--out", "notdir"], "not a folder"),
     # --- nothing is clobbered without --overwrite --------------------------------------------------
     ("design_save_exists", ["design", "--preset", "4.6", "--save", "exists.json"], "--overwrite"),
     ("sim_out_not_empty", ["simulate", "--plant", "linear", "--out", "full"], "--overwrite"),
     ("compare_out_not_empty", ["compare", "--out", "full"], "--overwrite"),
-    ("identify_write_spec_exists", ["identify", "sidecar.csv", "--write-spec", "exists.toml"], "--overwrite"),
+    ("identify_write_spec_exists", ["identify", "sidecar.csv", "--write-spec", "--out", "full"], "--overwrite"),
     ("identify_out_not_empty", ["identify", "sidecar.csv", "--out", "full"], "--overwrite"),
-    ("validate_plot_exists", ["validate-linearisation", "--plot", "exists.png"], "--overwrite"),
-    ("motor_curve_plot_exists", ["motor-curve", "--plot", "exists.png"], "--overwrite"),
+    ("validate_plot_exists", ["validate-linearisation", "--save", "exists.png"], "--overwrite"),
+    ("motor_curve_plot_exists", ["motor-curve", "--save", "exists.png"], "--overwrite"),
     ("overlay_save_exists", ["overlay", "sidecar.csv", "--save", "exists.rrd"], "--overwrite"),
     ("overlay_default_rrd_exists", ["overlay", "sidecar.csv"], "--overwrite"),
-    ("calibrate_out_exists", ["calibrate", "deadzone", "badmeta.csv", "--out", "exists.csv"], "--overwrite"),
-    ("render_output_exists", ["render", "-o", "exists.mp4"], "--overwrite"),
-    ("render_stereo_output_exists", ["render", "--stereo", "-o", "exists.csv"], "--overwrite"),
+    ("calibrate_out_exists", ["calibrate", "deadzone", "badmeta.csv", "--save", "exists.csv"], "--overwrite"),
+    ("render_output_exists", ["render", "--save", "exists.mp4"], "--overwrite"),
+    ("render_stereo_output_exists", ["render", "--stereo", "--save", "exists.csv"], "--overwrite"),
     # --- the BB01 (--spec bb01, the lever-arm layout): what its layout has no model of stays refused ---
     ("bb01_thesis_preset", ["simulate", "--spec", "bb01", "--controller", "4.6", "--reference", "0.05"],
      "lqr, lqr-ee222"),
-    ("bb01_pid", ["rig", "run", "--spec", "bb01", "--controller", "pid", "--reference", "0.05", "--log", "exists.csv",
+    ("bb01_pid", ["rig", "run", "--spec", "bb01", "--controller", "pid", "--reference", "0.05", "--out", "full",
                   "--overwrite"], "direct-drive"),
     ("bb01_default_reference", ["simulate", "--spec", "bb01"], "travel"),
     ("bb01_design_poles", ["design", "--spec", "bb01", "--poles", "-1,-2,-3,-4,-5", "--save", "new.json"],
@@ -201,10 +205,10 @@ CASES = [
     ("bb01_design_thesis_preset", ["design", "--spec", "bb01", "--preset", "4.6", "--save", "new.json"], "lqr"),
     ("bb01_design_weights", ["design", "--spec", "bb01", "--Q", "1,2,3"], "q_x[,q_i]"),
     ("bb01_identify_fix", ["identify", "sidecar.csv", "--spec", "bb01", "--fix", "rolling_factor=1.4"], "grey box"),
-    ("bb01_identify_write_spec", ["identify", "sidecar.csv", "--spec", "bb01", "--write-spec", "new.toml"],
+    ("bb01_identify_write_spec", ["identify", "sidecar.csv", "--spec", "bb01", "--write-spec", "--out", "new"],
      "grey box"),
     ("bb01_identify_grey", ["identify", "sidecar.csv", "--spec", "bb01", "--method", "grey"], "structured or black"),
-    ("q2_usb_thesis_wiring", ["rig", "run", "--board", "q2_usb", "--duration", "0.1", "--log", "exists.csv",
+    ("q2_usb_thesis_wiring", ["rig", "run", "--board", "q2_usb", "--duration", "0.1", "--out", "full",
                               "--overwrite"], "encoders 1 to 2"),
 ]
 
@@ -254,11 +258,11 @@ def test_tighter_limits_are_accepted_and_printed(tmp_path, monkeypatch, capsys, 
     (tmp_path / "tight.toml").write_text(spec_to_toml({"limits.ball_travel_m": 0.3,
                                                        "electronics.board_command_limit_V": 3.0}))
     monkeypatch.chdir(tmp_path)
-    rc = main(Q4 + ["--spec", "tight.toml", "--log", "t.csv", "--deadline-ms", "1000"])
+    rc = main(Q4 + ["--spec", "tight.toml", "--out", "t", "--deadline-ms", "1000"])
     err = capsys.readouterr().err
     assert rc == 0, err
     assert "board +-3 V" in err and "ball +-0.3 m" in err
-    meta, _ = read_log(tmp_path / "t.csv")
+    meta, _ = read_log(tmp_path / "t" / "run.csv")
     assert meta["limits_in_force"]["board_command_limit_V"] == 3.0 and meta["run_end"]["stop_reason"] == "completed"
     assert max(abs(v) for v in q4.writes) <= 3.0 and q4.writes[-1] == 0.0
 
@@ -266,7 +270,7 @@ def test_tighter_limits_are_accepted_and_printed(tmp_path, monkeypatch, capsys, 
 def test_widened_limits_with_the_acknowledgement_run_and_say_so(tmp_path, monkeypatch, capsys, q4):
     (tmp_path / "beam.toml").write_text(spec_to_toml({"limits.beam_angle_rad": 0.6}))
     monkeypatch.chdir(tmp_path)
-    rc = main(Q4 + ["--spec", "beam.toml", "--log", "w.csv", "--accept-spec-limits", "--deadline-ms", "1000"])
+    rc = main(Q4 + ["--spec", "beam.toml", "--out", "w", "--accept-spec-limits", "--deadline-ms", "1000"])
     err = capsys.readouterr().err
     assert rc == 0 and "WIDENED" in err and "beam_angle_rad" in err
     assert max(abs(v) for v in q4.writes) <= 4.8
@@ -276,25 +280,28 @@ def test_default_log_names_never_collide(tmp_path, monkeypatch, capsys, q4):
     monkeypatch.chdir(tmp_path)
     for _ in range(2):
         assert main(Q4 + ["--deadline-ms", "1000"]) == 0
-    logs = sorted(p.name for p in tmp_path.glob("rig-run-*.csv"))
-    assert len(logs) == 2 and len(list(tmp_path.glob("rig-run-*.meta.json"))) == 2
+    logs = sorted(p.parent.name for p in tmp_path.glob("out/rig-run-*/run.csv"))
+    assert len(logs) == 2 and len(list(tmp_path.glob("out/rig-run-*/run.meta.json"))) == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]       # nothing in the current folder
 
 
 def test_overwrite_replaces_a_log_on_purpose(tmp_path, monkeypatch, capsys, q4):
     from ballbeam.models.runlog import read_log
     monkeypatch.chdir(tmp_path)
-    (tmp_path / "r.csv").write_text(SENTINEL)
-    assert main(Q4 + ["--log", "r.csv", "--overwrite", "--deadline-ms", "1000"]) == 0
-    meta, data = read_log(tmp_path / "r.csv")
+    (tmp_path / "r").mkdir()
+    (tmp_path / "r" / "run.csv").write_text(SENTINEL)
+    assert main(Q4 + ["--out", "r", "--overwrite", "--deadline-ms", "1000"]) == 0
+    meta, data = read_log(tmp_path / "r" / "run.csv")
     assert len(data["t"]) == 50 and meta["run_end"]["samples"] == 50
 
 
 def test_a_run_that_fails_at_its_first_read_keeps_the_old_log(tmp_path, monkeypatch, capsys, q4):
     monkeypatch.chdir(tmp_path)
-    (tmp_path / "r.csv").write_text(SENTINEL)
+    (tmp_path / "r").mkdir()
+    (tmp_path / "r" / "run.csv").write_text(SENTINEL)
     q4.fail["task_read"] = "always"
-    rc = main(Q4 + ["--log", "r.csv"])
-    assert rc == 2 and (tmp_path / "r.csv").read_text() == SENTINEL and q4.calls == []
+    rc = main(Q4 + ["--out", "r"])
+    assert rc == 2 and (tmp_path / "r" / "run.csv").read_text() == SENTINEL and q4.calls == []
 
 
 def test_overwrite_replaces_an_output_on_purpose(tmp_path, monkeypatch, capsys):

@@ -70,6 +70,8 @@ def _setup(d: Path) -> None:
         os.mkfifo(d / name)
     (d / "exists.rrd").write_text(SENTINEL)
     (d / "exists.csv").write_text(SENTINEL)
+    (d / "rrdfull").mkdir()
+    (d / "rrdfull" / "run.rrd").write_text(SENTINEL)
 
 
 Q4 = ["rig", "run", "--board", "q4", "--duration", "0.05", "--no-log"]
@@ -98,7 +100,7 @@ CASES = [
     ("log_dev_zero_identify", ["identify", "/dev/zero"], "device"),
     ("log_dev_zero_overlay", ["overlay", "/dev/zero", "--save", "o.rrd"], "device"),
     ("log_fifo_identify", ["identify", "fifo.csv"], "FIFO"),
-    ("log_fifo_render", ["render", "--log", "fifo.csv", "-o", "v.mp4"], "FIFO"),
+    ("log_fifo_render", ["render", "--log", "fifo.csv", "--save", "v.mp4"], "FIFO"),
     ("excitation_dev_zero", SIM + ["--excitation", "/dev/zero"], "device"),
     ("excitation_fifo", SIM + ["--excitation", "fifo.txt"], "FIFO"),
     ("controller_dev_zero", SIM + ["--controller", "/dev/zero"], "device"),
@@ -125,7 +127,7 @@ CASES = [
     # --- logs and their time axes ------------------------------------------------------------------
     ("overlay_meta_dt_1e-9", ["overlay", "dtmeta.csv", "--save", "o.rrd"], "dt_s"),
     ("overlay_rows_0_and_1e9", ["overlay", "tworows.csv", "--save", "o.rrd"], "step"),
-    ("render_rows_0_and_1e9", ["render", "--log", "tworows.csv", "-o", "v.mp4"], "step"),
+    ("render_rows_0_and_1e9", ["render", "--log", "tworows.csv", "--save", "v.mp4"], "step"),
     ("identify_step_1e-12", ["identify", "tinystep.csv"], "step"),
     ("overlay_step_1e-12", ["overlay", "tinystep.csv", "--save", "o.rrd"], "step"),
     ("identify_time_goes_back", ["identify", "back.csv"], "goes back"),
@@ -135,9 +137,9 @@ CASES = [
     ("montecarlo_address_without_ray", ["montecarlo", "--nsim", "2", "--duration", "0.2", "--address",
                                         "127.0.0.1:1"], "--engine ray"),
     ("rig_q4_physics_dt", Q4 + ["--physics-dt", "0.00025"], "physics-dt"),
-    ("rig_q4_log_in_proc", ["rig", "run", "--board", "q4", "--duration", "0.05", "--log", "/proc/nope/run.csv"],
+    ("rig_q4_log_in_proc", ["rig", "run", "--board", "q4", "--duration", "0.05", "--out", "/proc/nope/run"],
      "cannot be made"),
-    ("rig_rerun_rrd_exists", VR + ["--rerun", "save", "--rerun-file", "exists.rrd"], "--overwrite"),
+    ("rig_rerun_rrd_exists", VR + ["--rerun", "save", "--out", "rrdfull"], "--overwrite"),
     ("simulate_out_in_proc", SIM + ["--out", "/proc/nope"], "cannot be made"),
 ]
 
@@ -183,14 +185,15 @@ def test_round3(name, argv, words, inputs, monkeypatch, capsys, q4):
 
 
 def test_the_default_rrd_beside_an_overwritten_log_is_checked_too(inputs, monkeypatch, capsys):
-    """``--rerun`` with a log: the .rrd takes the log's name, and an existing one is refused
+    """``--rerun`` with a log: the .rrd goes beside it as DIR/run.rrd, and an existing one is refused
     unless --overwrite, which the log's own --overwrite gives (one check, off by default)."""
     monkeypatch.chdir(inputs)
-    (inputs / "keep.rrd").write_text(SENTINEL)
+    (inputs / "keep").mkdir()
+    (inputs / "keep" / "run.rrd").write_text(SENTINEL)
     rc, lines = _run(["rig", "run", "--board", "virtual", "--plant", "linear", "--duration", "0.05",
-                      "--log", "keep.csv", "--rerun"], capsys)
+                      "--out", "keep", "--rerun"], capsys)
     assert rc == 2 and "--overwrite" in lines[0] and len(lines) == 1
-    assert (inputs / "keep.rrd").read_text() == SENTINEL and not (inputs / "keep.csv").exists()
+    assert (inputs / "keep" / "run.rrd").read_text() == SENTINEL and not (inputs / "keep" / "run.csv").exists()
 
 
 def test_the_suite_covers_every_verb_named():
@@ -258,11 +261,11 @@ def test_a_raising_solver_is_one_line_in_simulate_and_a_stop_on_the_rig(tmp_path
     assert rc == 2 and len(lines) == 1 and "QP solver failed" in lines[0] and "TypeError" in lines[0], lines
     monkeypatch.chdir(tmp_path)
     rc = main(["rig", "run", "--board", "virtual", "--plant", "linear", "--duration", "0.2", "--controller", "mpc",
-               "--log", "r.csv", "--deadline-ms", "1000"])
+               "--out", "r", "--deadline-ms", "1000"])
     err = capsys.readouterr().err
     assert rc == 1 and "Traceback" not in err
     from ballbeam.models.runlog import read_meta
-    assert read_meta(tmp_path / "r.csv")["run_end"]["stop_reason"] == "controller_error"
+    assert read_meta(tmp_path / "r" / "run.csv")["run_end"]["stop_reason"] == "controller_error"
 
 
 def test_the_last_resort_handler_is_one_line_naming_the_input(monkeypatch, capsys):

@@ -318,7 +318,7 @@ def test_render_bb01_poses_the_linkage(tmp_path, capsys):
     from ballbeam.twin.render import OffscreenRenderer
     out = tmp_path / "bb01.mp4"
     assert main(["render", "--spec", "bb01", "--duration", "0.5", "--reference", "0.05", "--size", "320x180",
-                 "--output", str(out), "--no-progress"]) == 0
+                 "--save", str(out), "--no-progress"]) == 0
     assert out.stat().st_size > 0 and "15 frames" in capsys.readouterr().out
     from ballbeam.models.model import load_model
     bb01 = load_spec("bb01")

@@ -173,9 +173,9 @@ def test_virtual_rig_reproduces_the_bb01_twin_run(bb01):
 
 
 def test_cli_rig_run_bb01_virtual(tmp_path, capsys):
-    log = tmp_path / "bb.csv"
+    log = tmp_path / "bb" / "run.csv"
     rc = main(["rig", "run", "--spec", "bb01", "--board", "virtual", "--duration", "1", "--reference", "0.05",
-               "--log", str(log), "--json"])
+               "--out", str(log.parent), "--json"])
     out = json.loads(capsys.readouterr().out)
     assert rc == 0 and out["controller"] == "lqr" and out["samples"] == 100     # 100 Hz, EE222's dt
     meta, data = read_log(log)
@@ -198,9 +198,9 @@ def test_cli_rig_run_bb01_refuses_a_thesis_preset_in_one_line(capsys):
 # --- rig run on the SRV02 rigs' Quanser cards ---------------------------------------------------
 def test_bb01_runs_on_a_q2_usb(q2, tmp_path, capsys):
     q2.motor = _servo()      # the servo as Quanser's code has it wired: positive DAC volts turn theta negative
-    log = tmp_path / "q2.csv"
+    log = tmp_path / "q2" / "run.csv"
     rc = main(["rig", "run", "--spec", "bb01", "--board", "q2_usb", "--duration", "0.3", "--reference", "0.0",
-               "--log", str(log), "--json", "--ball-placed"])
+               "--out", str(log.parent), "--json", "--ball-placed"])
     out = json.loads(capsys.readouterr().out)
     assert rc == 0 and out["samples"] == 30 and out["board"] == "quanser:q2_usb:0"
     names = q2.names()
@@ -311,8 +311,8 @@ def test_a_real_bb01_run_levels_holds_while_the_ball_is_placed_then_runs(q2, bb0
 
     term = _Terminal(enter)
     monkeypatch.setattr(sys, "stdin", term)
-    log = tmp_path / "lv.csv"
-    rc = main(RUN_Q2 + ["--duration", "1", "--log", str(log), "--json"])
+    log = tmp_path / "lv" / "run.csv"
+    rc = main(RUN_Q2 + ["--duration", "1", "--out", str(log.parent), "--json"])
     cap = capsys.readouterr()
     out = json.loads(cap.out)
     assert rc == 0 and out["stop_reason"] == "completed" and out["samples"] == 100, cap.err
@@ -359,8 +359,8 @@ def test_ball_placed_starts_once_level_and_the_ball_limit_is_on_from_the_loops_f
     at 0 V with the card closed, after the levelling ran with that reading (no ball limit then)."""
     q2.motor = _servo()
     q2.analog_in[0] = BALL_AT_END_V
-    log = tmp_path / "end.csv"
-    rc = main(RUN_Q2 + ["--duration", "1", "--log", str(log), "--ball-placed", "--json"])
+    log = tmp_path / "end" / "run.csv"
+    rc = main(RUN_Q2 + ["--duration", "1", "--out", str(log.parent), "--ball-placed", "--json"])
     cap = capsys.readouterr()
     out = json.loads(cap.out)
     assert rc == 1 and out["stop_reason"] == "ball_limit" and out["samples"] == 1

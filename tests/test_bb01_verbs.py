@@ -48,11 +48,11 @@ def test_identify_structured_recovers_the_lever_model(bb01, excited_log, capsys)
     (["--ball-model", "exact"], "--ball-model linear"),
 ])
 def test_identify_refuses_the_thesis_only_parts_in_one_line(excited_log, extra, what, capsys, tmp_path):
-    spec_out = tmp_path / "o.toml"
+    spec_out = tmp_path / "o" / "spec.toml"
     assert main(["identify", str(excited_log), "--spec", "bb01", *extra]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and what in err
-    assert main(["identify", str(excited_log), "--spec", "bb01", "--write-spec", str(spec_out)]) == 2
+    assert main(["identify", str(excited_log), "--spec", "bb01", "--write-spec", "--out", str(spec_out.parent)]) == 2
     assert not spec_out.exists()
 
 

@@ -148,6 +148,6 @@ def test_cli_calibrate(capsys, tmp_path):
     assert json.loads(capsys.readouterr().out)["gain_m_per_V"] == pytest.approx(-0.7 / 9)
     from ballbeam.models.spec import data_path
     out = tmp_path / "lookup.csv"
-    assert main(["calibrate", "deadzone", str(data_path("table_6_2_motor_deadzone.csv")), "--out", str(out)]) == 0
+    assert main(["calibrate", "deadzone", str(data_path("table_6_2_motor_deadzone.csv")), "--save", str(out)]) == 0
     assert out.read_text().startswith("voltage_V,speed_rad_s,desired_voltage_V")
     assert main(["calibrate", "pendulum", "--period", "0.3", "--pivot-to-com", "0.364", "--mass", "0.381"]) == 2

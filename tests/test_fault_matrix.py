@@ -127,7 +127,7 @@ def test_close_error_is_reported(spec, fake_quanser, tmp_path, capsys):
 def test_close_error_is_a_nonzero_exit(fake_quanser, tmp_path, capsys):
     from ballbeam.tools.cli import main
     fake_quanser.fail["close"] = "always"
-    rc = main(["rig", "run", "--board", "q4", "--duration", "0.05", "--log", str(tmp_path / "c.csv"),
+    rc = main(["rig", "run", "--board", "q4", "--duration", "0.05", "--out", str(tmp_path / "c"),
                "--skip-sign-check"])
     err = capsys.readouterr().err
     assert rc == 1 and "close" in err and "Traceback" not in err

@@ -292,10 +292,10 @@ def test_a_polarity_the_wrong_way_round_fails_the_sign_check_in_one_line(tmp_pat
     spec = load_spec(base if base != "default" else None)
     overlay = tmp_path / "flip.toml"
     overlay.write_text(spec_to_toml({"motor_friction.polarity": -spec.motor_friction.polarity}, base=base))
-    log = tmp_path / "never.csv"
+    log = tmp_path / "never" / "run.csv"
     plant = "nonlinear" if spec.layout == "direct" else "twin"
     rc = main(["rig", "run", "--board", "virtual", "--spec", str(overlay), "--plant", plant, "--reference", "0.05",
-               "--duration", "1", "--log", str(log)])
+               "--duration", "1", "--out", str(log.parent)])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and "motor_friction.polarity" in err[-1] and "sign check failed" in err[-1]
     assert not log.exists()

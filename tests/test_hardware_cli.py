@@ -26,9 +26,9 @@ def test_help_touches_no_board(tmp_path):
 
 
 def test_run_virtual_json(tmp_path, capsys):
-    log = tmp_path / "r.csv"
+    log = tmp_path / "r" / "run.csv"
     rc = main(["rig", "run", "--board", "virtual", "--plant", "nonlinear", "--duration", "0.2", "--json",
-               "--log", str(log)])
+               "--out", str(log.parent)])
     out = json.loads(capsys.readouterr().out)
     assert rc == 0
     for key in ("samples", "overruns", "period_jitter_p99_us", "stop_reason", "settling_time_2_s", "tilt_max_deg",
@@ -44,9 +44,9 @@ def test_run_virtual_live_rerun(tmp_path, capsys):
     # the rig, the twin and their residuals, read back from the .rrd (100 rows/s of a 0.5 s run)
     from rerun.chunk import RrdReader
 
-    log, rrd = tmp_path / "r.csv", tmp_path / "r.rrd"
-    rc = main(["rig", "run", "--board", "virtual", "--duration", "0.5", "--json", "--log", str(log),
-               "--rerun", "save", "--rerun-file", str(rrd), "--rerun-resync", "0.2"])
+    log, rrd = tmp_path / "r" / "run.csv", tmp_path / "r" / "run.rrd"
+    rc = main(["rig", "run", "--board", "virtual", "--duration", "0.5", "--json", "--out", str(log.parent),
+               "--rerun", "save", "--rerun-resync", "0.2"])
     out = json.loads(capsys.readouterr().out)
     assert rc == 0 and out["samples"] == 500
     rows = {}
@@ -91,7 +91,7 @@ def test_check_virtual(capsys):
 
 
 def test_dry_run_on_fake_q4(fake_quanser, tmp_path, capsys):
-    rc = main(["rig", "run", "--board", "q4", "--dry-run", "--duration", "0.1", "--json", "--log", str(tmp_path / "d.csv"),
+    rc = main(["rig", "run", "--board", "q4", "--dry-run", "--duration", "0.1", "--json", "--out", str(tmp_path / "d"),
                "--deadline-ms", "1000"])      # a loaded test machine can stall 20 ms
     out = json.loads(capsys.readouterr().out)
     assert rc == 0 and out["dry_run"] and out["samples"] == 100

@@ -278,10 +278,10 @@ def test_cli_json_out_and_write_spec(nominal, tmp_path, capsys):
     spec, plant, K, run, _ = nominal
     log = tmp_path / "run.csv"
     write_log(log, {k: run[k] for k in ("t", "u", "x", "theta", "e")}, meta={"source": "tests/_idsim"})
-    overlay = tmp_path / "identified.toml"
     out = tmp_path / "out"
+    overlay = out / "spec.toml"
     kstr = ",".join(f"{v:.10g}" for v in K)
-    rc = main(["identify", str(log), "--method", "grey", "--feedback", kstr, "--json", "--write-spec", str(overlay),
+    rc = main(["identify", str(log), "--method", "grey", "--feedback", kstr, "--json", "--write-spec",
                "--out", str(out)])
     assert rc == 0
     obj = json.loads(capsys.readouterr().out)

@@ -184,10 +184,11 @@ def test_cli_ball_json_and_the_spec_overlay(ball_log, tmp_path, capsys):
     assert set(out["prediction_fit_pct"]) == {"1", "10", "20"} and out["warnings"] == []
     assert out["n_samples"] == n and out["rate_Hz"] == pytest.approx(10.0) and out["duration_s"] == pytest.approx(59.9)
     # an imported log's rig is not the thesis rig: no overlay on the default spec
-    ov = tmp_path / "rig.toml"
-    assert main(["identify", str(log), "--method", "ball", "--write-spec", str(ov)]) == 2
+    ov = tmp_path / "rig" / "spec.toml"
+    assert main(["identify", str(log), "--method", "ball", "--write-spec", "--out", str(ov.parent)]) == 2
     assert "--spec" in capsys.readouterr().err and not ov.exists()
-    assert main(["identify", str(log), "--method", "ball", "--spec", "thesis", "--write-spec", str(ov), "--json"]) == 0
+    assert main(["identify", str(log), "--method", "ball", "--spec", "thesis", "--write-spec", "--out", str(ov.parent),
+                 "--json"]) == 0
     rf = json.loads(capsys.readouterr().out)["rolling_factor"]
     assert load_spec(ov).rolling_factor == pytest.approx(rf, rel=1e-12)
     # the human-readable output names the log's length and the held-out fit

@@ -111,9 +111,9 @@ def test_cli_json_names_the_coulomb_levels_and_write_spec_writes_motor_friction(
     write_log(log, {k: D[k] for k in ("t", "u", "x", "theta", "e", "reference")}, {"source": "test"})
     m = runs["spec"].motor
     kr = m.torque_constant_N_m_per_A / m.resistance_ohm
-    ov = tmp_path / "ov.toml"
+    ov = tmp_path / "ov" / "spec.toml"
     assert main(["identify", str(log), "--friction", "--chain", "spec", "--controller", "5.3.1", "--deadzone-comp",
-                 "on", "--fix", f"K_over_R_N_m_per_V={kr}", "--json", "--write-spec", str(ov)]) == 0
+                 "on", "--fix", f"K_over_R_N_m_per_V={kr}", "--json", "--write-spec", "--out", str(ov.parent)]) == 0
     out = json.loads(capsys.readouterr().out)
     for k in ("coulomb_positive_N_m", "coulomb_negative_N_m"):
         assert k in out["parameters"] and out["stderr"][k] > 0, k
@@ -130,8 +130,8 @@ def test_cli_json_names_the_coulomb_levels_and_write_spec_writes_motor_friction(
     law = FrictionLaw.from_spec(load_spec(ov))
     assert law.coulomb_positive_N_m == pytest.approx(out["parameters"]["coulomb_positive_N_m"])
     # without --friction the grey box writes the 4-state damping, as before
-    ov2 = tmp_path / "ov2.toml"
-    assert main(["identify", str(log), "--chain", "spec", "--json", "--write-spec", str(ov2)]) == 0
+    ov2 = tmp_path / "ov2" / "spec.toml"
+    assert main(["identify", str(log), "--chain", "spec", "--json", "--write-spec", "--out", str(ov2.parent)]) == 0
     capsys.readouterr()
     t2 = tomllib.loads(ov2.read_text())
     assert "damping_N_m_s_per_rad" in t2["motor"] and "motor_friction" not in t2

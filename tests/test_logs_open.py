@@ -1,7 +1,7 @@
 """Every CSV the project writes opens with no options in pandas and in the csv module.
 
 The logs come from the command line itself: ``simulate --out`` (a plain run and an
-identification run with an excitation), ``rig run --log`` on the virtual board and
+identification run with an excitation), ``rig run --out`` on the virtual board and
 ``calibrate deadzone --out``. Each must have its header on line 1, one row per sample, and
 numbers only below it, so that pandas, polars, MATLAB's readtable and a spreadsheet agree.
 """
@@ -58,9 +58,9 @@ def test_identification_run_log(tmp_path):
 
 
 def test_rig_run_log(tmp_path):
-    log = tmp_path / "rig.csv"
+    log = tmp_path / "rig" / "run.csv"
     assert main(["rig", "run", "--board", "virtual", "--plant", "nonlinear", "--duration", "0.3",
-                 "--deadline-ms", "1000", "--log", str(log), "--json"]) == 0
+                 "--deadline-ms", "1000", "--out", str(log.parent), "--json"]) == 0
     header = _check_plain_csv(log, rows=300)
     assert {"t", "u", "board_V", "command_V", "x", "theta", "flags"} <= set(header)
     assert json.loads(meta_path(log).read_text())["run_end"]["stop_reason"] == "completed"
@@ -68,5 +68,5 @@ def test_rig_run_log(tmp_path):
 
 def test_deadzone_table(tmp_path):
     out = tmp_path / "lookup.csv"
-    assert main(["calibrate", "deadzone", str(data_path("table_6_2_motor_deadzone.csv")), "--out", str(out)]) == 0
+    assert main(["calibrate", "deadzone", str(data_path("table_6_2_motor_deadzone.csv")), "--save", str(out)]) == 0
     assert _check_plain_csv(out) == ["voltage_V", "speed_rad_s", "desired_voltage_V"]

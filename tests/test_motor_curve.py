@@ -42,7 +42,7 @@ def test_plant_speed_is_the_law_steady_state(spec):
 
 def test_bad_plot_path_is_one_line(tmp_path, capsys):
     (tmp_path / "file").write_text("x")
-    assert main(["motor-curve", "--plot", str(tmp_path / "file" / "x.png")]) == 2    # under a file: no folder
+    assert main(["motor-curve", "--save", str(tmp_path / "file" / "x.png")]) == 2    # under a file: no folder
     assert main(["motor-curve", "--physics-dt", "0.0003"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and all(e.startswith("ballbeam motor-curve: error:") for e in err)

@@ -118,7 +118,7 @@ def test_without_egl_one_line_names_mujoco_gl(tmp_path, env):
     """Issue 5: with no EGL, one clear line saying which MUJOCO_GL to use, not a traceback."""
     out = tmp_path / "run.mp4"
     code = "import sys; from ballbeam.tools.cli import main; sys.exit(main(sys.argv[1:]))"
-    r = subprocess.run([sys.executable, "-c", code, "render", "--duration", "1", "-o", str(out), "--no-progress"],
+    r = subprocess.run([sys.executable, "-c", code, "render", "--duration", "1", "--save", str(out), "--no-progress"],
                        env={**os.environ, **env}, cwd=tmp_path, capture_output=True, text=True, timeout=120)
     lines = r.stderr.strip().splitlines()
     assert r.returncode == 2, r.stderr
@@ -138,7 +138,7 @@ def test_cli_renders_20_s_run_with_requested_frames_size_and_duration(tmp_path):
 
     out = tmp_path / "run.mp4"
     fps, size = 5.0, (160, 120)
-    assert main(["render", "--duration", "20", "-o", str(out), "--size", "160x120", "--fps", "5", "--no-progress"]) == 0
+    assert main(["render", "--duration", "20", "--save", str(out), "--size", "160x120", "--fps", "5", "--no-progress"]) == 0
     meta, frames = _decode(out)
     assert meta["codec"] == "h264" and meta["pix_fmt"].startswith("yuv420p")
     assert tuple(meta["size"]) == size
@@ -309,7 +309,7 @@ def test_cli_renders_a_rig_log(tmp_path):
     write_log(tmp_path / "rig.csv", {"t": t, "reference": np.full_like(t, 0.1), "u": np.zeros_like(t),
                                      "x": -0.25 + 0.25 * t, "theta": np.zeros_like(t)}, {"source": "rig"})
     out = tmp_path / "rig.mp4"
-    assert main(["render", "--log", str(tmp_path / "rig.csv"), "-o", str(out), "--size", "96x64", "--fps", "10",
+    assert main(["render", "--log", str(tmp_path / "rig.csv"), "--save", str(out), "--size", "96x64", "--fps", "10",
                  "--camera", "top", "--no-progress", "--no-readout"]) == 0
     _, frames = _decode(out)
     assert frames.shape == (20, 64, 96, 3)
@@ -394,15 +394,15 @@ def test_stereo_halves_are_two_views_apart_by_the_parallax_of_the_eyes(tmp_path,
 def test_cli_stereo_tags_the_name_and_refuses_two_runs(tmp_path):
     from ballbeam.tools.cli import main
 
-    assert main(["render", "--stereo", "--duration", "1", "-o", str(tmp_path / "vid.mp4"), "--size", "160x60",
+    assert main(["render", "--stereo", "--duration", "1", "--save", str(tmp_path / "vid.mp4"), "--size", "160x60",
                  "--fps", "4", "--no-progress"]) == 0
     out = tmp_path / "vid_LR.mp4"
     meta, frames = _decode(out)
     assert tuple(meta["size"]) == (160, 60) and frames.shape[0] == 4
     assert _st3d_stereo_mode(out) == 2
-    assert main(["render", "--stereo", "--compare", "4.4.1", "--duration", "1", "-o", str(tmp_path / "b.mp4")]) == 2
-    assert main(["render", "--stereo", "--size", "162x60", "--duration", "1", "-o", str(tmp_path / "c.mp4")]) == 2
-    assert main(["render", "--ipd", "0.06", "--duration", "1", "-o", str(tmp_path / "d.mp4")]) == 2
+    assert main(["render", "--stereo", "--compare", "4.4.1", "--duration", "1", "--save", str(tmp_path / "b.mp4")]) == 2
+    assert main(["render", "--stereo", "--size", "162x60", "--duration", "1", "--save", str(tmp_path / "c.mp4")]) == 2
+    assert main(["render", "--ipd", "0.06", "--duration", "1", "--save", str(tmp_path / "d.mp4")]) == 2
     assert sorted(p.name for p in tmp_path.iterdir()) == ["vid_LR.mp4"]
 
 
@@ -413,7 +413,7 @@ def test_osmesa_without_libosmesa_is_one_line(tmp_path):
     if ctypes.util.find_library("OSMesa"):
         pytest.skip("libOSMesa is installed here: OSMesa can make a context")
     code = "import sys; from ballbeam.tools.cli import main; sys.exit(main(sys.argv[1:]))"
-    r = subprocess.run([sys.executable, "-c", code, "render", "--duration", "1", "-o", str(tmp_path / "run.mp4"),
+    r = subprocess.run([sys.executable, "-c", code, "render", "--duration", "1", "--save", str(tmp_path / "run.mp4"),
                         "--no-progress"], env={**os.environ, "MUJOCO_GL": "osmesa"}, cwd=tmp_path,
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2, r.stderr

@@ -50,8 +50,8 @@ RUN = ["rig", "run", "--board", "q4", "--duration", "20", "--ramp", "0", "--dead
 
 
 def _start(tmp_path, stall=None, argv=None, setup="", stdin=None):
-    log = tmp_path / "run.csv"
-    argv = (argv or RUN) + (["--log", str(log)] if argv is None else [])
+    log = tmp_path / "run" / "run.csv"
+    argv = (argv or RUN) + (["--out", str(log.parent)] if argv is None else [])
     code = SCRIPT.format(tests=str(TESTS), stall=repr(stall or {}), argv=argv, setup=setup)
     p = subprocess.Popen([sys.executable, "-c", code], cwd=str(tmp_path), stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True, stdin=stdin)
@@ -150,7 +150,7 @@ def test_a_signal_during_the_sign_check_before_the_loop_ends_at_zero_volts(tmp_p
     mark = tmp_path / "pulsing"
     setup = "rig.motor = (0, -100.0)\n" + MARK.format(method="task_read", after=20, mark=str(mark))
     argv = ["rig", "run", "--board", "q4", "--duration", "20", "--ramp", "0", "--deadline-ms", "1000",
-            "--log", str(tmp_path / "never.csv")]
+            "--out", str(tmp_path / "never")]
     p, _ = _start(tmp_path, argv=argv, setup=setup)
     _wait_file(p, mark)
     p.send_signal(signal.SIGUSR1)
@@ -158,7 +158,7 @@ def test_a_signal_during_the_sign_check_before_the_loop_ends_at_zero_volts(tmp_p
     assert p.returncode == 128 + signal.SIGUSR1 and "Traceback" not in err, err
     assert "before the run started" in err
     _safe(_rig(out))
-    assert not (tmp_path / "never.csv").exists()
+    assert not (tmp_path / "never").exists()
 
 
 def test_hung_read_cannot_hold_sigterm(tmp_path):
@@ -232,9 +232,9 @@ def _terminal():
 
 def test_a_signal_while_a_bb01_levels_ends_at_zero_volts_with_the_board_closed(tmp_path):
     mark = tmp_path / "levelling"
-    log = tmp_path / "lv.csv"
+    log = tmp_path / "lv" / "run.csv"
     setup = BB01_SETUP + MARK.format(method="task_read", after=100, mark=str(mark))   # the sign check reads 16
-    p, _ = _start(tmp_path, argv=BB01_RUN + ["--ball-placed", "--log", str(log)], setup=setup)
+    p, _ = _start(tmp_path, argv=BB01_RUN + ["--ball-placed", "--out", str(log.parent)], setup=setup)
     _wait_file(p, mark)
     p.send_signal(signal.SIGTERM)
     out, err = _finish(p)
@@ -251,10 +251,10 @@ def test_ctrl_c_while_waiting_for_the_ball_ends_at_zero_volts_with_the_board_clo
     """The beam held level on the terminal's prompt (the watchdog reloaded meanwhile); Ctrl-C there stops
     the hold at its next period: 0 V, the card closed, no loop run."""
     mark = tmp_path / "asked"
-    log = tmp_path / "wait.csv"
+    log = tmp_path / "wait" / "run.csv"
     master, child = _terminal()
     try:
-        p, _ = _start(tmp_path, argv=BB01_RUN + ["--log", str(log)], stdin=child,
+        p, _ = _start(tmp_path, argv=BB01_RUN + ["--out", str(log.parent)], stdin=child,
                       setup=BB01_SETUP + PROMPT_MARK.format(then="pass", mark=str(mark)))
         os.close(child)
         _wait_file(p, mark)
@@ -277,10 +277,10 @@ def test_a_read_that_hangs_while_waiting_for_the_ball_ends_the_process(tmp_path)
     """A hung driver call during the wait is watched as during the loop: the process ends (exit 3) with no
     further driver call, the card's armed watchdog zeroing the outputs; the sidecar records it."""
     mark = tmp_path / "asked"
-    log = tmp_path / "hang.csv"
+    log = tmp_path / "hang" / "run.csv"
     master, child = _terminal()
     try:
-        p, _ = _start(tmp_path, argv=BB01_RUN + ["--log", str(log)], stdin=child,
+        p, _ = _start(tmp_path, argv=BB01_RUN + ["--out", str(log.parent)], stdin=child,
                       setup=BB01_SETUP + PROMPT_MARK.format(then="rig.stall = {rig.samples + 30: 3600.0}",
                                                             mark=str(mark)))
         os.close(child)

@@ -74,7 +74,7 @@ def test_plot_and_json(rep, tmp_path):
 def test_cli(capsys, tmp_path):
     from ballbeam.tools.cli import main
     png = tmp_path / "p.png"
-    assert main(["validate-linearisation", "--json", "--plot", str(png)]) == 0
+    assert main(["validate-linearisation", "--json", "--save", str(png)]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["max_relative_error"] < TOL
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
