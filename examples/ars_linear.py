@@ -5,7 +5,7 @@ Learns the state-feedback gains ``(K, ki)`` from zero with :func:`ballbeam.gym.a
 as a design JSON, and runs that file the way ``ballbeam simulate --controller FILE`` does
 (at 1 kHz, dead-zone compensation on) for a 20 s step to 0.2 m, printing its metrics.
 
-    python examples/ars_linear.py --out ars_design.json [--iterations 30] [--directions 16]
+    python examples/ars_linear.py --save ars_design.json [--iterations 30] [--directions 16]
     ballbeam simulate --controller ars_design.json
 """
 
@@ -20,7 +20,7 @@ from pathlib import Path
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    ap.add_argument("--out", type=Path, required=True, help="design JSON to write (never overwritten)")
+    ap.add_argument("--save", metavar="FILE", type=Path, required=True, help="design JSON to write (never overwritten)")
     ap.add_argument("--iterations", type=int, default=30, help="ARS iterations (examples/ars_design.json: 40)")
     ap.add_argument("--directions", type=int, default=16, help="perturbation pairs per iteration (2x sub-envs)")
     ap.add_argument("--top", type=int, default=4, help="best pairs kept per iteration")
@@ -34,8 +34,8 @@ def main(argv=None) -> int:
     ap.add_argument("--tracking-cost", choices=["squared", "absolute"], default="absolute",
                     help="the reward's tracking term (absolute weighs a small steady oscillation more)")
     args = ap.parse_args(argv)
-    if args.out.exists():
-        print(f"error: {args.out} exists; not overwritten", file=sys.stderr)
+    if args.save.exists():
+        print(f"error: {args.save} exists; not overwritten", file=sys.stderr)
         return 2
     if not (args.iterations > 0 and args.directions > 0 and 0 < args.top <= args.directions and args.episode > 0):
         print("error: iterations, directions, episode must be positive and 0 < top <= directions", file=sys.stderr)
@@ -62,7 +62,7 @@ def main(argv=None) -> int:
     venv.close()
     spec = venv.unwrapped.rig_spec
     try:
-        path = save_design(args.out, res.params, spec)
+        path = save_design(args.save, res.params, spec)
     except ValueError as exc:
         print(f"error: the learned gains cannot be saved as a design: {exc}", file=sys.stderr)
         return 1

@@ -68,27 +68,26 @@ def _parse(cmd: str):
             pytest.fail(f"README command does not parse: {cmd}\n{err.getvalue().strip()}")
 
 
-def _io(args) -> tuple[list[str], list[str]]:
-    """(files written, logs read) by a parsed command, as the command would name them."""
+def _io(args) -> tuple[list[str], list[str], list[str]]:
+    """(files written, folders written with --out, logs read) by a parsed command, as the command would name them."""
     verb = args.command
     writes: list[str] = []
+    folders: list[str] = []
     reads: list[str] = []
     if verb == "regenerate-models":
-        return writes, reads          # writes the checkout's models/ by design
-    if verb == "simulate" and args.out:
-        writes += [f"{args.out.rstrip('/')}/run.csv", f"{args.out.rstrip('/')}/run.png"]
-    elif verb == "import-log":      # DIR/run.csv and its sidecar; its SRC is another lab's file, outside out/
-        writes.append(f"{args.out.rstrip('/')}/run.csv")
-    elif getattr(args, "out", None):
-        writes.append(args.out)
-    for key in ("save", "write_spec", "plot", "output"):
-        if getattr(args, key, None):
-            writes.append(getattr(args, key))
-    if verb == "rig" and args.rig_command == "run" and not args.no_log:
-        assert args.log, "a README rig run without --log writes rig-run-<time>.csv in the current folder"
-        writes.append(args.log)
-        if args.rerun == "save":
-            writes.append(args.rerun_file or str(PurePosixPath(args.log).with_suffix(".rrd")))
+        return writes, folders, reads          # writes the checkout's models/ by design
+    out = getattr(args, "out", None)
+    if out:
+        d = out.rstrip("/")
+        folders.append(d)
+        if verb in ("simulate", "import-log") or (verb == "rig" and not args.no_log):
+            writes.append(f"{d}/run.csv")      # the run log, which later examples read
+        if verb == "rig" and args.rerun == "save":
+            writes.append(f"{d}/run.rrd")
+        if verb == "identify" and args.write_spec:
+            writes.append(f"{d}/spec.toml")    # the spec overlay, which later examples read
+    if getattr(args, "save", None):
+        writes.append(args.save)
     if verb == "render":
         reads += list(args.log or [])
     if verb == "overlay":
@@ -97,11 +96,16 @@ def _io(args) -> tuple[list[str], list[str]]:
             writes.append(str(PurePosixPath(args.log).with_suffix(".rrd")))
     if verb == "identify":
         reads.append(args.log)
+    if verb == "calibrate":
+        reads += [v for v in (getattr(args, "log", None), getattr(args, "sweep", None), getattr(args, "points", None)) if v]
     for key in ("spec", "controller"):
         v = getattr(args, key, None)
         if isinstance(v, str) and v.startswith(OUT + "/"):
             reads.append(v)
-    return writes, reads
+    controllers = getattr(args, "controllers", None)
+    if controllers:
+        reads += [c for c in controllers.split(",") if c.startswith(OUT + "/")]
+    return writes, folders, reads
 
 
 def test_the_readme_has_commands_for_every_verb():
@@ -138,17 +142,25 @@ def test_example_command_parses(page, cmd):
 
 
 def test_outputs_are_under_out_distinct_and_inputs_are_written_first():
+    """Every output under out/, each its own name across all pages (a second --out of the same folder would
+    be refused as not empty, run in order), and every log, spec or design an example reads written earlier."""
     written: dict[str, str] = {}
     for page, cmd in ALL:
         args = _parse(cmd)
-        writes, reads = _io(args)
+        writes, folders, reads = _io(args)
         for r in reads:
-            if r.startswith("models/") or r.startswith("examples/"):
-                continue       # the repository's own data
+            if r.startswith("models/") or r.startswith("examples/") or r.startswith(OUT + "/yasiru/"):
+                continue       # the repository's own data; another lab's log, cloned by git
             assert r in written, f"{page}: {cmd}: reads {r}, which no earlier example writes"
+        for d in folders:
+            assert PurePosixPath(d).parts[0] == OUT, f"{page}: {cmd}: writes {d}/ outside {OUT}/"
+            clash = [w for w in written if w == d or w.startswith(d + "/")]
+            assert not clash, f"{page}: {cmd}: --out {d} holds {clash[0]}, written by `{written[clash[0]]}`"
+            written[d] = f"{page}: {cmd}"
         for w in writes:
             assert PurePosixPath(w).parts[0] == OUT, f"{page}: {cmd}: writes {w} outside {OUT}/"
-            assert w not in written, f"{page}: {cmd}: writes {w}, as `{written.get(w)}` does before it"
+            assert w not in written or w.startswith(tuple(f + "/" for f in folders)), \
+                f"{page}: {cmd}: writes {w}, as `{written.get(w)}` does before it"
             written[w] = f"{page}: {cmd}"
     assert len(written) > 20
 
