@@ -98,7 +98,7 @@ def test_cli(capsys, tmp_path, monkeypatch, spec, linearisation_report):
 
     monkeypatch.setattr(validate, "report", report)
     png = tmp_path / "p.png"
-    assert main(["validate-linearisation", "--json", "--plot", str(png)]) == 0
+    assert main(["validate-linearisation", "--json", "--save", str(png)]) == 0
     out = json.loads(capsys.readouterr().out)
     assert seen == [(spec, "5.3.1", True, None)]
     assert out["max_relative_error"] < TOL and "_traces" not in out
