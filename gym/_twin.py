@@ -260,7 +260,7 @@ class BatchTwin:
 
     def reset(self, ids: np.ndarray, eps: list[Episode]) -> None:
         """Start the sims ``ids`` at rest on their episodes ``eps`` (the single env's draws)."""
-        from ballbeam.models.chain import ChainConstants, SignalChain
+        from ballbeam.models.chain import ChainConstants, noise_tracks
 
         ids = np.asarray(ids, dtype=np.int64)
         x0_m = np.array([e.x0_m for e in eps])
@@ -291,8 +291,8 @@ class BatchTwin:
             scale = float(eps[j].noise_scale)
             c = self.constants if scale == 1.0 else \
                 ChainConstants.from_spec(noise_spec(self.spec, scale), self.dt_s, self.chain)
-            sc = SignalChain.from_constants(c, self.n_samples, int(eps[j].chain_seed))   # the single env's noise
-            self.pos_n[i], self.ang_n[i], self.in_n[i] = sc.position_noise_V, sc.angle_noise_rad, sc.input_noise_V
+            # the single env's noise (its SignalChain's draws), as arrays: no per-sample float objects
+            self.pos_n[i], self.ang_n[i], self.in_n[i] = noise_tracks(c, self.n_samples, int(eps[j].chain_seed))
         D = np.array([e.delay_steps for e in eps], dtype=np.int64)
         self.delay_q[ids], self.delay_r[ids] = np.divmod(D, self.nsub)
         self._line.set_delay(ids, self.delay_q[ids])

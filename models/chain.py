@@ -43,7 +43,7 @@ from ballbeam.models.convert import clip as clip_nan_to_zero
 from ballbeam.models.spec import RigSpec
 
 __all__ = ["Chain", "IDEAL", "ChainConstants", "ChainState", "ChainSteps", "chain_steps", "SCALAR", "NUMPY",
-           "SignalChain", "CommandConditioner", "BatchChain"]
+           "SignalChain", "CommandConditioner", "BatchChain", "noise_tracks"]
 
 
 @dataclass(frozen=True)
@@ -295,6 +295,16 @@ class CommandConditioner(ChainState):
         return self._condition(board_V)
 
 
+def noise_tracks(c: ChainConstants, n: int, seed: int):
+    """The noise of ``n`` samples drawn from ``seed``, one array at a time, in the order drawn: the position
+    sensor's at the analog input (V), the encoder angle's (rad), the motor input's (V). One rig's draws:
+    :class:`SignalChain` holds them as lists for its 1 kHz loop (each array converted and freed before the
+    next is drawn), the gym's batch twin as rows of arrays (each sub-env the single env's noise)."""
+    rng = np.random.default_rng(seed)
+    for std in (c.position_noise_V, c.angle_noise_rad, c.input_noise_V):
+        yield rng.standard_normal(n) * std
+
+
 class SignalChain(ChainState):
     """Plant truth -> board readings, and board output -> motor voltage, one sample at a time
     (:func:`chain_steps` on floats), with the noise of every sample drawn up front.
@@ -335,11 +345,8 @@ class SignalChain(ChainState):
         ChainState.__init__(self)
         self.constants = c
         self.steps = chain_steps(SCALAR, c, self, sensor_gain_factor)
-        rng = np.random.default_rng(seed)
         if c.position_noise_V or c.angle_noise_rad or c.input_noise_V:
-            self._pos_noise = (rng.standard_normal(n) * c.position_noise_V).tolist()
-            self._ang_noise = (rng.standard_normal(n) * c.angle_noise_rad).tolist()
-            self._in_noise = (rng.standard_normal(n) * c.input_noise_V).tolist()
+            self._pos_noise, self._ang_noise, self._in_noise = [a.tolist() for a in noise_tracks(c, n, seed)]
         else:
             self._pos_noise = self._ang_noise = self._in_noise = [0.0] * n
         self.n = n
