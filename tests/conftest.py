@@ -2,7 +2,9 @@
 
 The suite runs in parallel (pytest-xdist, ``-n auto --dist loadgroup`` in pyproject.toml). A session
 fixture is computed once per worker: the tests that use an expensive one carry the same
-``xdist_group`` mark, so that they run on one worker and it is computed once in the run.
+``xdist_group`` mark, so that they run on one worker and it is computed once in the run. A module
+fixture likewise: every test that uses one is put in its module's group here (a Ray cluster, a
+twin's log, an identification), unless it has a group of its own.
 """
 
 import control
@@ -26,3 +28,13 @@ def linearisation_report(spec):
     calls = []
     rep = validate.report(spec, with_traces=True, progress=lambda done, n: calls.append((done, n)))
     return rep, tuple(calls)
+
+
+def pytest_collection_modifyitems(config, items):
+    """The tests of a module that share a module-scoped fixture run on one worker (see above)."""
+    for item in items:
+        info = getattr(item, "_fixtureinfo", None)
+        if info is None or item.get_closest_marker("xdist_group"):
+            continue
+        if any(defs and defs[-1].scope == "module" for defs in info.name2fixturedefs.values()):
+            item.add_marker(pytest.mark.xdist_group(item.module.__name__))
