@@ -29,7 +29,7 @@ from typing import Mapping
 
 import numpy as np
 
-from .runlog import FORMAT, MAGIC, LogError, check_log_path, read_log, read_meta, write_log
+from .runlog import FORMAT, MAGIC, LogError, check_log_path, non_finite, read_log, read_meta, write_log
 
 __all__ = ["FIELDS", "INPUT_FIELDS", "UNIT_FACTORS", "ForeignLogError", "ImportOptions", "ImportResult", "read_table",
            "parse_map", "parse_scale", "import_log"]
@@ -273,11 +273,10 @@ def _columns(names, data, opts: ImportOptions, src: Path) -> dict[str, np.ndarra
         raise ForeignLogError(f"{src}: no ball position: map a column to x (--map x=COLUMN, in m after --scale); "
                               f"the columns are {', '.join(names)}")
     for f, v in cols.items():
-        bad = ~np.isfinite(v)
-        if bad.any():
-            i = int(np.argmax(bad))
-            raise ForeignLogError(f"{src}: field {f} (column {mapping[f]!r}) has {int(bad.sum())} NaN or infinite "
-                                  f"value(s), the first in data row {i + 1}; remove or fill them first")
+        bad = non_finite(v)
+        if bad:
+            raise ForeignLogError(f"{src}: field {f} (column {mapping[f]!r}) has {bad[0]} NaN or infinite "
+                                  f"value(s), the first in data row {bad[1] + 1}; remove or fill them first")
     return cols
 
 

@@ -44,7 +44,7 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["LogError", "RunLogWriter", "read_log", "read_meta", "write_log", "meta_path", "atomic_write_text", "folder_problem",
+__all__ = ["LogError", "RunLogWriter", "read_log", "read_meta", "write_log", "meta_path", "atomic_write_text", "folder_problem", "non_finite",
            "check_log_path", "check_time_axis", "REQUIRED", "MAGIC", "FORMAT", "MIN_STEP_S", "MAX_STEP_S"]
 
 MAGIC = "# ballbeam run log v1"      #: first line of the earlier one-file format (still read)
@@ -311,6 +311,14 @@ _STEP_SLACK = 1e-6
 _BLOCK_BYTES = 8 << 20
 
 
+def non_finite(values) -> tuple[int, int] | None:
+    """(how many, the index of the first) of the NaN or infinite entries of ``values``; None where every entry
+    is finite. The one check of a column before it is used (a run log's time axis, a foreign table's column,
+    an identification's input), each caller saying it in its own words."""
+    bad = ~np.isfinite(np.asarray(values, dtype=float))
+    return (int(bad.sum()), int(np.argmax(bad))) if bad.any() else None
+
+
 def check_time_axis(path, t: np.ndarray, meta: Mapping | None = None) -> None:
     """LogError unless ``t`` is a log's time axis: finite, strictly increasing, every step within
     :data:`MIN_STEP_S`..:data:`MAX_STEP_S` (the control periods the project runs at), at most
@@ -318,8 +326,9 @@ def check_time_axis(path, t: np.ndarray, meta: Mapping | None = None) -> None:
     1 % of the median step. Whatever is sized from the time axis afterwards (a video's frames, a
     replay's samples, an identification's grid) is bounded by these."""
     t = np.asarray(t, dtype=float)
-    if t.size and not np.all(np.isfinite(t)):
-        k = int(np.flatnonzero(~np.isfinite(t))[0])
+    bad = non_finite(t)
+    if bad:
+        k = bad[1]
         raise LogError(f"{path}: row {k + 1}: time t = {t[k]!r} is not finite")
     if t.size >= 2:
         d = np.diff(t)

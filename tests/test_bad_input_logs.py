@@ -128,3 +128,12 @@ def test_the_time_axis_is_checked(t, meta, words):
 def test_the_time_axis_accepts_every_rate_the_project_runs_at():
     for dt in (1e-5, 1e-3, 0.25, 1.0):
         check_time_axis("r.csv", np.arange(1000) * dt if dt < 1 else np.arange(3601) * dt, {"dt_s": dt})
+
+
+def test_non_finite_counts_and_finds_the_first():
+    """models.runlog.non_finite, the one check of a column that the log reader, import-log and identify use."""
+    from ballbeam.models.runlog import non_finite
+    assert non_finite([1.0, 2.0, 3.0]) is None
+    assert non_finite([]) is None
+    assert non_finite([0.0, float("nan"), 1.0, float("-inf"), float("inf")]) == (3, 1)
+    assert non_finite(np.array([float("inf")])) == (1, 0)

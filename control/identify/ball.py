@@ -39,6 +39,8 @@ from typing import Any
 import numpy as np
 from scipy import optimize
 
+from ballbeam.models.runlog import non_finite
+
 from .blocks import _expm_small
 from .checks import ball_warnings
 from .data import IdentificationError, fit_percent
@@ -390,10 +392,10 @@ def identify_ball(t, x, alpha, *, g: float = 9.81, options: BallOptions = BallOp
     if not (len(t) == len(x) == len(alpha)):
         raise IdentificationError(f"ball: columns of unequal length (t {len(t)}, x {len(x)}, angle {len(alpha)})")
     for name, v in (("t", t), ("x", x), ("beam angle", alpha)):
-        bad = ~np.isfinite(v)
-        if bad.any():
-            raise IdentificationError(f"ball: column {name!r} has {int(bad.sum())} NaN or infinite value(s), the first "
-                                      f"at sample {int(np.argmax(bad))}")
+        bad = non_finite(v)
+        if bad:
+            raise IdentificationError(f"ball: column {name!r} has {bad[0]} NaN or infinite value(s), the first "
+                                      f"at sample {bad[1]}")
     if len(t) < 40:
         raise IdentificationError(f"ball: too few samples: {len(t)}; the ball row needs at least 40 (20 to fit, "
                                   f"20 to validate)")

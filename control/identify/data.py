@@ -8,6 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
+from ballbeam.models.runlog import non_finite
+
 from .chain import LoopChain
 from .errors import IdentificationError
 
@@ -100,11 +102,10 @@ def prepare_data(t, u, x, theta, e=None, *, reference=None, min_samples: int = M
     if n < min_samples:
         raise IdentificationError(f"too few samples: {n}, identification needs at least {min_samples}")
     for k, a in arr.items():
-        bad = ~np.isfinite(a)
-        if bad.any():
-            i = int(np.argmax(bad))
-            raise IdentificationError(f"column {k!r} has {int(bad.sum())} NaN or infinite value(s), "
-                                      f"the first at sample {i} (t index {i}); remove or fill them first")
+        bad = non_finite(a)
+        if bad:
+            raise IdentificationError(f"column {k!r} has {bad[0]} NaN or infinite value(s), "
+                                      f"the first at sample {bad[1]} (t index {bad[1]}); remove or fill them first")
     d = np.diff(arr["t"])
     dt = float(np.median(d))
     if not dt > 0:
