@@ -165,6 +165,45 @@ def test_outputs_are_under_out_distinct_and_inputs_are_written_first():
     assert len(written) > 20
 
 
+def _page_lines(page: Path) -> list[list[str]]:
+    """Every command of a page's ```sh blocks as words, continuation lines joined, comments dropped."""
+    text = page.read_text(encoding="utf-8")
+    out = []
+    for block in re.findall(r"^```sh\n(.*?)^```", text, flags=re.S | re.M):
+        for line in re.sub(r"\\\n\s*", " ", block).splitlines():
+            out += [w for w in (shlex.split(part, comments=True) for part in line.split("&&")) if w]
+    return out
+
+
+def _extras_needed(args) -> set[str]:
+    """The extras a parsed command needs: OSQP for an MPC controller, Ray for the ray engine."""
+    need = set()
+    names = [getattr(args, "controller", None)] + (getattr(args, "controllers", None) or "").split(",")
+    if "mpc" in names:
+        need.add("mpc")
+    if getattr(args, "engine", None) == "ray":
+        need.add("ray")
+    return need
+
+
+def test_a_command_that_needs_an_extra_comes_after_its_install():
+    """Read in order from the README's main install (``pip install .``, no extras), every example that needs
+    an extra comes after a ``pip install '.[extra]'`` line for it (the test extra, which installs them all
+    for the suite, does not count: a user of the main job has not run it)."""
+    installed: set[str] = set()
+    for page in PAGES:
+        for words in _page_lines(page):
+            if words[:2] == ["pip", "install"]:
+                for w in words[2:]:
+                    m = re.fullmatch(r"\.\[([\w,-]+)\]", w)
+                    if m:
+                        installed |= set(m.group(1).split(",")) - {"test"}
+            elif words[0] == "ballbeam":
+                missing = _extras_needed(_parse(shlex.join(words))) - installed
+                rel = page.relative_to(ROOT).as_posix()
+                assert not missing, f"{rel}: {shlex.join(words)} needs the extra {sorted(missing)}, installed by no earlier example"
+
+
 def test_out_is_gitignored():
     lines = (ROOT / ".gitignore").read_text(encoding="utf-8").split()
     assert "out/" in lines or "/out/" in lines
