@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
-from fake_quanser import FakeRig, install, uninstall  # noqa: E402
+from fake_quanser import fake_quanser  # noqa: E402,F401  (the fake Q4 fixture)
 
 from ballbeam.models.spec import spec_to_toml  # noqa: E402
 from ballbeam.tools.cli import main  # noqa: E402
@@ -213,18 +213,8 @@ CASES = [
 ]
 
 
-@pytest.fixture
-def q4():
-    rig = FakeRig()
-    install(rig)
-    try:
-        yield rig
-    finally:
-        uninstall()
-
-
 @pytest.mark.parametrize("name,argv,words", CASES, ids=[c[0] for c in CASES])
-def test_bad_input(name, argv, words, tmp_path, monkeypatch, capsys, q4):
+def test_bad_input(name, argv, words, tmp_path, monkeypatch, capsys, fake_quanser):
     if "read_only" in name and hasattr(os, "geteuid") and os.geteuid() == 0:
         pytest.skip("root may write to a read-only folder")
     _setup(tmp_path)
@@ -244,7 +234,7 @@ def test_bad_input(name, argv, words, tmp_path, monkeypatch, capsys, q4):
     assert len(lines) == 1, err
     assert words.lower() in lines[0].lower(), lines[0]
     assert _files(tmp_path) == before            # nothing clobbered, nothing new
-    assert q4.calls == [] and q4.writes == []    # the rig was never touched
+    assert fake_quanser.calls == [] and fake_quanser.writes == []    # the rig was never touched
 
 
 def test_the_suite_is_big_enough():
@@ -252,7 +242,7 @@ def test_the_suite_is_big_enough():
     assert len({c[1][0] for c in CASES}) >= 10   # every verb
 
 
-def test_tighter_limits_are_accepted_and_printed(tmp_path, monkeypatch, capsys, q4):
+def test_tighter_limits_are_accepted_and_printed(tmp_path, monkeypatch, capsys, fake_quanser):
     """A control case: a spec that tightens a limit runs, and the limits are printed and logged."""
     from ballbeam.models.runlog import read_log
     (tmp_path / "tight.toml").write_text(spec_to_toml({"limits.ball_travel_m": 0.3,
@@ -264,19 +254,19 @@ def test_tighter_limits_are_accepted_and_printed(tmp_path, monkeypatch, capsys, 
     assert "board +-3 V" in err and "ball +-0.3 m" in err
     meta, _ = read_log(tmp_path / "t" / "run.csv")
     assert meta["limits_in_force"]["board_command_limit_V"] == 3.0 and meta["run_end"]["stop_reason"] == "completed"
-    assert max(abs(v) for v in q4.writes) <= 3.0 and q4.writes[-1] == 0.0
+    assert max(abs(v) for v in fake_quanser.writes) <= 3.0 and fake_quanser.writes[-1] == 0.0
 
 
-def test_widened_limits_with_the_acknowledgement_run_and_say_so(tmp_path, monkeypatch, capsys, q4):
+def test_widened_limits_with_the_acknowledgement_run_and_say_so(tmp_path, monkeypatch, capsys, fake_quanser):
     (tmp_path / "beam.toml").write_text(spec_to_toml({"limits.beam_angle_rad": 0.6}))
     monkeypatch.chdir(tmp_path)
     rc = main(Q4 + ["--spec", "beam.toml", "--out", "w", "--accept-spec-limits", "--deadline-ms", "1000"])
     err = capsys.readouterr().err
     assert rc == 0 and "WIDENED" in err and "beam_angle_rad" in err
-    assert max(abs(v) for v in q4.writes) <= 4.8
+    assert max(abs(v) for v in fake_quanser.writes) <= 4.8
 
 
-def test_default_log_names_never_collide(tmp_path, monkeypatch, capsys, q4):
+def test_default_log_names_never_collide(tmp_path, monkeypatch, capsys, fake_quanser):
     monkeypatch.chdir(tmp_path)
     for _ in range(2):
         assert main(Q4 + ["--deadline-ms", "1000"]) == 0
@@ -285,7 +275,7 @@ def test_default_log_names_never_collide(tmp_path, monkeypatch, capsys, q4):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]       # nothing in the current folder
 
 
-def test_overwrite_replaces_a_log_on_purpose(tmp_path, monkeypatch, capsys, q4):
+def test_overwrite_replaces_a_log_on_purpose(tmp_path, monkeypatch, capsys, fake_quanser):
     from ballbeam.models.runlog import read_log
     monkeypatch.chdir(tmp_path)
     (tmp_path / "r").mkdir()
@@ -295,13 +285,13 @@ def test_overwrite_replaces_a_log_on_purpose(tmp_path, monkeypatch, capsys, q4):
     assert len(data["t"]) == 50 and meta["run_end"]["samples"] == 50
 
 
-def test_a_run_that_fails_at_its_first_read_keeps_the_old_log(tmp_path, monkeypatch, capsys, q4):
+def test_a_run_that_fails_at_its_first_read_keeps_the_old_log(tmp_path, monkeypatch, capsys, fake_quanser):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "r").mkdir()
     (tmp_path / "r" / "run.csv").write_text(SENTINEL)
-    q4.fail["task_read"] = "always"
+    fake_quanser.fail["task_read"] = "always"
     rc = main(Q4 + ["--out", "r"])
-    assert rc == 2 and (tmp_path / "r" / "run.csv").read_text() == SENTINEL and q4.calls == []
+    assert rc == 2 and (tmp_path / "r" / "run.csv").read_text() == SENTINEL and fake_quanser.calls == []
 
 
 def test_overwrite_replaces_an_output_on_purpose(tmp_path, monkeypatch, capsys):

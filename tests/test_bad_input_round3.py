@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
-from fake_quanser import FakeRig, install, uninstall  # noqa: E402
+from fake_quanser import fake_quanser  # noqa: E402,F401  (the fake Q4 fixture)
 
 from ballbeam.models.runlog import write_log  # noqa: E402
 from ballbeam.models.spec import spec_to_toml  # noqa: E402
@@ -144,16 +144,6 @@ CASES = [
 ]
 
 
-@pytest.fixture
-def q4():
-    rig = FakeRig()
-    install(rig)
-    try:
-        yield rig
-    finally:
-        uninstall()
-
-
 @pytest.fixture(scope="module")
 def inputs(tmp_path_factory):
     d = tmp_path_factory.mktemp("round3")
@@ -171,7 +161,7 @@ def _run(argv, capsys):
 
 
 @pytest.mark.parametrize("name,argv,words", CASES, ids=[c[0] for c in CASES])
-def test_round3(name, argv, words, inputs, monkeypatch, capsys, q4):
+def test_round3(name, argv, words, inputs, monkeypatch, capsys, fake_quanser):
     if "mpc" in name:
         pytest.importorskip("osqp", reason="the mpc extra (osqp) is not installed")
     monkeypatch.chdir(inputs)
@@ -181,7 +171,7 @@ def test_round3(name, argv, words, inputs, monkeypatch, capsys, q4):
     assert len(lines) == 1 and "Traceback" not in lines[0], lines
     assert words.lower() in lines[0].lower(), lines[0]
     assert _files(inputs) == before              # nothing clobbered, nothing new (no partial file)
-    assert q4.calls == [] and q4.writes == []    # the rig was never touched
+    assert fake_quanser.calls == [] and fake_quanser.writes == []    # the rig was never touched
 
 
 def test_the_default_rrd_beside_an_overwritten_log_is_checked_too(inputs, monkeypatch, capsys):
