@@ -124,6 +124,7 @@ def test_a_failed_cpu_pin_is_not_a_log_failure(monkeypatch, tmp_path):
     import numpy as np
 
     from ballbeam.hardware import loop
+    from ballbeam.control.open_loop import ConstantVoltage
     from ballbeam.hardware.loop import LoopOptions, run_loop
     from ballbeam.models.spec import load_spec
     from ballbeam.twin.virtual import VirtualBoard
@@ -134,16 +135,8 @@ def test_a_failed_cpu_pin_is_not_a_log_failure(monkeypatch, tmp_path):
     monkeypatch.setattr(loop, "check_cpu", lambda cpu: {0})
     spec = load_spec()
 
-    class Zero:
-        dt_s, voltage_limit_V = 1e-3, 24.0
-
-        def reset(self):
-            pass
-
-        def step(self, *a):
-            return 0.0
     with pytest.raises(PermissionError, match="not permitted") as ei:
-        run_loop(VirtualBoard(spec, 1e-3, plant="nonlinear"), Zero(), spec, np.zeros(5),
+        run_loop(VirtualBoard(spec, 1e-3, plant="nonlinear"), ConstantVoltage(0.0, 1e-3, 24.0), spec, np.zeros(5),
                  options=LoopOptions(realtime=False, handle_signals=False, cpu=0, log_path=tmp_path / "p.csv"))
     assert "log" not in str(ei.value)
 
@@ -151,6 +144,7 @@ def test_a_failed_cpu_pin_is_not_a_log_failure(monkeypatch, tmp_path):
 def test_a_log_write_that_fails_mid_run_is_a_log_error(monkeypatch, tmp_path):
     import numpy as np
 
+    from ballbeam.control.open_loop import ConstantVoltage
     from ballbeam.hardware.loop import LoopOptions, run_loop
     from ballbeam.models import runlog
     from ballbeam.models.spec import load_spec
@@ -165,16 +159,8 @@ def test_a_log_write_that_fails_mid_run_is_a_log_error(monkeypatch, tmp_path):
     monkeypatch.setattr(runlog.RunLogWriter, "write_row", full)
     spec = load_spec()
 
-    class Zero:
-        dt_s, voltage_limit_V = 1e-3, 24.0
-
-        def reset(self):
-            pass
-
-        def step(self, *a):
-            return 0.0
     b = VirtualBoard(spec, 1e-3, plant="nonlinear")
-    r = run_loop(b, Zero(), spec, np.zeros(100),
+    r = run_loop(b, ConstantVoltage(0.0, 1e-3, 24.0), spec, np.zeros(100),
                  options=LoopOptions(realtime=False, handle_signals=False, log_path=tmp_path / "f.csv"))
     assert r.stop_reason == "log_error" and "No space left" in r.stop_detail and r.samples == 21
     assert not b.is_open and b.board_V == 0.0
