@@ -122,28 +122,37 @@ def test_the_soft_start_after_a_hold_blends_from_the_holds_output(bb01):
     assert sl.condition(v) == pytest.approx(v / 5)
 
 
+def _settled(p, timeout_s=10.0):
+    """``p`` once its confirmation thread has answered (a test failure, not a hang, if it never does)."""
+    import time
+    t0 = time.monotonic()
+    while p.state is None:
+        assert time.monotonic() - t0 < timeout_s, "the confirmation thread never answered"
+        time.sleep(0.001)
+    return p
+
+
 def test_the_confirmation_runs_on_its_own_thread():
     import threading
-    assert (p := Placing(None)) and (p.start() or p.state is True)
+    p = Placing(None)                      # no prompt (--ball-placed): placed at once, on this thread
+    p.start()
+    assert p.state is True
     main = threading.get_ident()
     seen = []
     p = Placing(lambda: seen.append(threading.get_ident()))
     p.start()
-    while p.state is None:
-        pass
+    _settled(p)
     assert p.state is True and seen and seen[0] != main
     p = Placing(lambda: False)
     p.start()
-    while p.state is None:
-        pass
+    _settled(p)
     assert p.state is False and p.error is None
 
     def boom():
         raise EOFError("closed")
     p = Placing(boom)
     p.start()
-    while p.state is None:
-        pass
+    _settled(p)
     assert p.state is False and isinstance(p.error, EOFError)
 
 

@@ -194,9 +194,11 @@ def test_an_existing_output_is_not_clobbered(tmp_path, capsys):
     capsys.readouterr()
 
 
-def test_a_written_log_keeps_its_required_columns():
-    with pytest.raises(Exception, match="needs the columns"):
-        write_log("/tmp/never.csv", {"t": [0.0], "x": [0.0]})
+def test_a_written_log_keeps_its_required_columns(tmp_path):
+    from ballbeam.models.runlog import LogError
+    with pytest.raises(LogError, match="needs the columns"):
+        write_log(tmp_path / "never.csv", {"t": [0.0], "x": [0.0]})
+    assert not (tmp_path / "never.csv").exists()
 
 
 # ---- the public logs themselves, where they are here ------------------------------------------------------
