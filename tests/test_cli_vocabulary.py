@@ -67,11 +67,21 @@ def test_no_retired_or_short_options(name, p):
     assert all(o.startswith("--") for o in opts), f"{name}: a short option in {sorted(opts)}"
 
 
-@pytest.mark.parametrize("name,p", PARSERS, ids=IDS)
+def _having(opt: str):
+    """(name, parser) of every verb that has ``opt``, and their ids: a test of the option runs only there."""
+    got = [(n, p) for n, p in PARSERS if _option(p, opt) is not None]
+    return dict(argvalues=got, ids=[n.removeprefix("ballbeam ") for n, _ in got])
+
+
+def test_the_option_walks_find_their_verbs():
+    """The walks below are not empty: --log (render's optional input log) and --spec (most verbs) exist."""
+    assert [n for n, _ in _having("--log")["argvalues"]] == ["ballbeam render"]
+    assert len(_having("--spec")["argvalues"]) >= 10
+
+
+@pytest.mark.parametrize("name,p", **_having("--log"))
 def test_log_is_only_an_input(name, p):
     a = _option(p, "--log")
-    if a is None:
-        return
     h = _help(p, a).lower()
     assert a.metavar and a.metavar.lower().endswith(".csv"), (name, a.metavar)
     assert h.startswith("an input") and "write" not in h, (name, h)
@@ -126,11 +136,9 @@ def test_every_default_is_a_value(name, p):
             assert not m, f"{name} {where}: shows {what} ({m.group(0)!r}): {t}"
 
 
-@pytest.mark.parametrize("name,p", PARSERS, ids=IDS)
+@pytest.mark.parametrize("name,p", **_having("--spec"))
 def test_spec_lists_the_built_in_rigs(name, p):
     a = _option(p, "--spec")
-    if a is None:
-        return
     h = _help(p, a)
     assert "thesis" in h and "bb01" in h and "overlay" in h, (name, h)
 
