@@ -27,13 +27,12 @@ from __future__ import annotations
 import numpy as np
 
 from ._render import HumanViewer, Renderer
-from ._rig import RigLink, levelling_gain_V_per_rad, levelling_offset_V
+from ._rig import RigLink
 from ._chain_draws import nominal_resolution
 from ._twin import RATE_CUTOFF_HZ, BatchTwin, RateFilter, ScalarTwin, _cores, noise_spec
 
 __all__ = ["load_spec", "inner_dt_s", "ScalarTwin", "BatchTwin", "make_controller", "design_from_gains",
-           "RigLink", "Renderer", "HumanViewer", "RateFilter", "levelling_gain_V_per_rad",
-           "levelling_offset_V",
+           "RigLink", "Renderer", "HumanViewer", "RateFilter",
            "deadzone_many", "noise_spec", "nominal_resolution", "RATE_CUTOFF_HZ", "_cores"]
 
 

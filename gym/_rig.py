@@ -17,12 +17,9 @@ import atexit
 import dataclasses
 import math
 
-from ballbeam.hardware.levelling import LEVEL_POLE_RAD_S, levelling_gain_V_per_rad, levelling_offset_V  # noqa: F401
-
 from ._twin import RateFilter
 
-#: the levelling law lives in the hardware layer (:mod:`ballbeam.hardware.levelling`), shared with ``rig run``
-__all__ = ["RigLink", "levelling_gain_V_per_rad", "levelling_offset_V"]
+__all__ = ["RigLink"]
 
 
 class RigLink:
@@ -65,7 +62,6 @@ class RigLink:
         self._atexit = None
         self.rates = RateFilter(self.dt_s)
         self._rs = None
-        self.last_truth: tuple[float, float] | None = None
 
     # --- the supervisor ---------------------------------------------------------------------
     def _supervisor(self):

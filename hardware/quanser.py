@@ -276,7 +276,7 @@ class QuanserBoard(Board):
             self.ao_ranges_set = True
         except Exception as exc:  # noqa: BLE001 - cards with fixed ranges refuse
             self.notes.append(f"set_analog_output_ranges refused ({_message(exc)})")
-        self._call("write_analog (0 V on every output)", "write_analog", self._ao_all, n, array("d", [0.0] * n))
+        self._zero_all()
         if self.enable_lines:
             k = len(self._do)
             self._call("set_digital_directions (amplifier enable lines)", "set_digital_directions", None, 0,

@@ -55,7 +55,6 @@ class LeverIndices:
     link_m: float
     beam_end_x_m: float      # the link's joint on the beam, in the beam's frame (from the pivot) along x: -L
     centre_x_m: float        # the beam's centre (the ball's x = 0) in the beam's frame along x: -L/2
-    half_length_m: float
 
     @property
     def hinge_dof(self) -> int:
@@ -91,7 +90,7 @@ def lever_indices(model: mujoco.MjModel) -> LeverIndices:
         ball_geom=gid("ball"), stop_geoms=(gid("stop_pos"), gid("stop_neg")),
         pivot=pivot, servo_axis=axis, arm_tip_x_m=float(model.body_pos[link][0]),
         link_m=float(model.site_pos[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "link_top")][2]),
-        beam_end_x_m=float(end), centre_x_m=float(model.geom_pos[bar][0]), half_length_m=float(model.geom_size[bar][0]),
+        beam_end_x_m=float(end), centre_x_m=float(model.geom_pos[bar][0]),
     )
 
 

@@ -74,7 +74,7 @@ def test_twin_env_on_bb01_renders_the_linkage():
 
 
 def test_rig_env_on_the_virtual_bb01_levels_and_steps(bb01):
-    from ballbeam.gym._rig import levelling_gain_V_per_rad, levelling_offset_V
+    from ballbeam.hardware.levelling import levelling_gain_V_per_rad, levelling_offset_V
     from ballbeam.control.lever_arm import hold_voltage_V
     assert levelling_offset_V(bb01) == hold_voltage_V(bb01) and levelling_offset_V(load_spec()) == 0.0
     assert levelling_gain_V_per_rad(bb01) > 0
