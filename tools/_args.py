@@ -76,6 +76,13 @@ def add_out_arg(p, files: str, *, required: bool = False) -> None:
                    help=f"folder to write {files} into: a new or empty one (--overwrite: a non-empty one){tail}")
 
 
+def add_progress_arg(p) -> None:
+    """``--no-progress``: silence the progress a long verb reports on stderr (tools/_progress.py)."""
+    from ._progress import LINE_EVERY_S
+    p.add_argument("--no-progress", action="store_true",
+                   help=f"no progress on stderr (a bar on a terminal, else a line every {LINE_EVERY_S:g} s)")
+
+
 def add_save_arg(p, what: str, *, metavar: str = "FILE", default_text: str = "not written") -> None:
     """``--save FILE``: the one file a verb writes, where one file is the product."""
     p.add_argument("--save", metavar=metavar, default=None, help=f"write {what} to this file (default {default_text})")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from ._args import add_out_arg, add_physics_dt_arg, add_spec_arg
+from ._args import add_out_arg, add_physics_dt_arg, add_progress_arg, add_spec_arg
 
 
 def add_parser(sub, name: str) -> argparse.ArgumentParser:
@@ -21,8 +21,7 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
     add_physics_dt_arg(p)
     add_out_arg(p, "compare.md, compare.json and one plot per design")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--no-progress", action="store_true",
-                   help="no progress on stderr (a bar on a terminal, else a line every 5 s)")
+    add_progress_arg(p)
     add_spec_arg(p)
     return p
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from ._args import add_out_arg, add_physics_dt_arg, add_spec_arg, add_workers_arg
+from ._args import add_out_arg, add_physics_dt_arg, add_progress_arg, add_spec_arg, add_workers_arg
 from ._progress import progress_bar
 
 
@@ -42,8 +42,7 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true",
                    help="print the summary as one JSON object: the perturbation, the fractions settled and off the "
                         "beam, and per metric the median, 5 and 95 %% points, maximum and bad extreme (worst)")
-    p.add_argument("--no-progress", action="store_true",
-                   help="no progress on stderr (a bar on a terminal, else a line every 5 s)")
+    add_progress_arg(p)
     add_spec_arg(p)
     return p
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._args import add_physics_dt_arg, add_save_arg, add_spec_arg
+from ._args import add_physics_dt_arg, add_progress_arg, add_save_arg, add_spec_arg
 
 
 def add_parser(sub, name: str) -> argparse.ArgumentParser:
@@ -18,8 +18,7 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true",
                    help='print {"rows": [{"voltage_V", "speed_rad_s", "table_speed_rad_s", ...}], ...}')
     add_save_arg(p, "a PNG of the curve and each row's error", metavar="FILE.png")
-    p.add_argument("--no-progress", action="store_true",
-                   help="no progress on stderr (a bar on a terminal, else a line every 5 s)")
+    add_progress_arg(p)
     add_spec_arg(p)
     return p
 

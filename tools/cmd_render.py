@@ -13,7 +13,7 @@ import argparse
 import os
 import sys
 
-from ._args import add_controller_args, add_save_arg, add_spec_arg, default_out_path
+from ._args import add_controller_args, add_progress_arg, add_save_arg, add_spec_arg, default_out_path
 from .cmd_simulate import add_scenario_args
 
 
@@ -59,8 +59,7 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
     v.add_argument("--ipd", type=float, default=None, metavar="M",
                    help="with --stereo: distance between the eyes (default 0.063 m, the mean adult "
                         "interpupillary distance; the scene is at true scale)")
-    v.add_argument("--no-progress", action="store_true",
-                   help="no progress on stderr (a bar on a terminal, else a line every 5 s)")
+    add_progress_arg(v)
     v.add_argument("--log", action="append", metavar="RUN.csv",
                    help="an input: render this run log (a rig's or the twin's) instead of simulating; twice: side by "
                         "side (default: none, simulate the scenario)")

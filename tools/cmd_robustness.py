@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from ._args import add_out_arg, add_physics_dt_arg, add_spec_arg, add_workers_arg
+from ._args import add_out_arg, add_physics_dt_arg, add_progress_arg, add_spec_arg, add_workers_arg
 
 
 def add_parser(sub, name: str) -> argparse.ArgumentParser:
@@ -38,8 +38,7 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="write into a non-empty --out (default: refuse)")
     p.add_argument("--no-plots", action="store_true", help="skip the box plots")
     p.add_argument("--json", action="store_true", help="print one JSON object (wall_time_s, engine, leaderboard)")
-    p.add_argument("--no-progress", action="store_true",
-                   help="no progress on stderr (a bar on a terminal, else a line every 5 s)")
+    add_progress_arg(p)
     add_spec_arg(p)
     return p
 

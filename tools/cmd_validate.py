@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._args import add_physics_dt_arg, add_save_arg, add_spec_arg
+from ._args import add_physics_dt_arg, add_progress_arg, add_save_arg, add_spec_arg
 
 
 def add_parser(subparsers, name: str) -> argparse.ArgumentParser:
@@ -18,8 +18,7 @@ def add_parser(subparsers, name: str) -> argparse.ArgumentParser:
     add_physics_dt_arg(p, "the 'as run' linearisation")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     add_save_arg(p, "a PNG of the errors and responses", metavar="FILE.png")
-    p.add_argument("--no-progress", action="store_true",
-                   help="no progress on stderr (a bar on a terminal, else a line every 5 s)")
+    add_progress_arg(p)
     return p
 
 
