@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from ._args import add_out_arg
+
 
 def add_parser(sub, name: str) -> argparse.ArgumentParser:
     from ballbeam.models.foreign_log import FIELD_MEANING, UNIT_FACTORS
@@ -18,8 +20,7 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
                     "and that none of this project's rig chain (filters, calibrations) applies. A ballbeam run log "
                     "given with no --map, --scale, --dt or --resample-dt is copied unchanged. Fields: " + fields)
     p.add_argument("src", metavar="SRC", help="the input: the foreign log (or a ballbeam run log)")
-    p.add_argument("--out", metavar="DIR", required=True,
-                   help="folder to write run.csv and run.meta.json into: a new or empty one (--overwrite: a non-empty one)")
+    add_out_arg(p, "run.csv and run.meta.json", required=True)
     p.add_argument("--map", action="append", default=[], metavar="FIELD=COLUMN,...",
                    help="which column is which field: a header name, or col0, col1, ... for a file without a header; "
                         "repeatable (default: the columns named like the fields)")
@@ -51,16 +52,12 @@ def run(args) -> int:
     from pathlib import Path
 
     from ballbeam.models.foreign_log import ImportOptions, import_log, parse_map, parse_scale
-    from ballbeam.models.runlog import check_log_path
 
     _positive("--resample-dt", args.resample_dt)
     _positive("--max-gap", args.max_gap)
     opts = ImportOptions(mapping=parse_map(args.map), scale=parse_scale(args.scale), dt_s=args.dt,
                          resample_dt_s=args.resample_dt, max_gap_s=args.max_gap)
-    out = Path(args.out) / "run.csv"
-    overwrite = bool(getattr(args, "overwrite", False))
-    check_log_path(out, overwrite=overwrite)
-    res = import_log(args.src, out, opts, overwrite=overwrite)
+    res = import_log(args.src, Path(args.out) / "run.csv", opts, overwrite=bool(args.overwrite))   # it checks the path first
     imp = res.meta.get("imported", {})
     summary = {"log": str(res.path), "samples": res.n_samples, "dt_s": res.dt_s, "rate_Hz": 1.0 / res.dt_s
                if res.dt_s else None, "duration_s": res.duration_s, "largest_gap_s": res.largest_gap_s,
