@@ -125,18 +125,15 @@ def _coherence_band(dt_s):
     return min(12.0, 0.5 / dt_s)
 
 
-def _coherence_plot(path, data, dt_s) -> bool:
+def _coherence_plot(path, curves, name, dt_s) -> bool:
+    """The coherence ``curves`` ({column: (f, c)}, from input ``name``) as a plot; False where one was not
+    estimated (too few averages)."""
+    if any(f is None for f, _ in curves.values()):
+        return False
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ballbeam.control.identify import coherence
-
-    src = data.get("e") if data.get("e") is not None else data["u"]
-    name = "e" if data.get("e") is not None else "u"
-    curves = {col: coherence(src, data[col], dt_s) for col in ("x", "theta")}
-    if any(f is None for f, _ in curves.values()):
-        return False
     fig, ax = plt.subplots(figsize=(7, 4))
     for col, (f, c) in curves.items():
         ax.plot(f, c, label=f"{name} -> {col}")
@@ -231,11 +228,9 @@ def run(args) -> int:
                    spec=spec, fixed=fixed, noise=args.noise, chain=chain, ball_model=args.ball_model,
                    friction=args.friction, validate_fraction=vf)
     src = e if e is not None else data["u"]
-    coh = {}
     band_hi = _coherence_band(res.dt_s)
-    for col in ("x", "theta"):
-        f, c = coherence(src, data[col], res.dt_s)
-        coh[col] = None if f is None else float(np.mean(c[(f > 0) & (f <= band_hi)]))
+    curves = {col: coherence(src, data[col], res.dt_s) for col in ("x", "theta")}    # the means and the plot's
+    coh = {col: None if f is None else float(np.mean(c[(f > 0) & (f <= band_hi)])) for col, (f, c) in curves.items()}
     out = res.to_json()
     out["log"] = str(args.log)
     out["chain"] = None if chain is None else chain.describe()
@@ -254,7 +249,7 @@ def run(args) -> int:
         d = Path(args.out)
         d.mkdir(parents=True, exist_ok=True)
         (d / "result.json").write_text(json.dumps(out, indent=2), encoding="utf-8")
-        coh_png = _coherence_plot(d / "coherence.png", data, res.dt_s)
+        coh_png = _coherence_plot(d / "coherence.png", curves, "e" if e is not None else "u", res.dt_s)
     _warn(res.warnings, args.log)
     if args.json:
         print(json.dumps(out))
