@@ -55,7 +55,7 @@ def _dsim(Ad: np.ndarray, Bd: np.ndarray, Cd: np.ndarray, w: np.ndarray) -> tupl
     return y, free
 
 
-def simulate_closed_loop(A, B, feedback, e, dt_s: float, *, reference=None, y_measured=None, return_x0: bool = False):
+def simulate_closed_loop(A, B, feedback, e, dt_s: float, *, reference=None, y_measured=None):
     """Simulate ``x' = A x + B u``, ``u = -K (x - [r,0,0,0]) + e`` (zero-order hold on u).
 
     With ``y_measured`` ((N, 2) of x, theta) the initial state is fitted to it by least
@@ -67,8 +67,6 @@ def simulate_closed_loop(A, B, feedback, e, dt_s: float, *, reference=None, y_me
         Simulated x (m) and theta (rad).
     u : (N,) ndarray
         The plant input of the simulation (V).
-    x0 : (4,) ndarray
-        With ``return_x0``: the initial state (fitted or zero).
     """
     A = np.asarray(A, dtype=float)
     B = np.asarray(B, dtype=float).reshape(4, 1)
@@ -89,8 +87,6 @@ def simulate_closed_loop(A, B, feedback, e, dt_s: float, *, reference=None, y_me
         x0, *_ = np.linalg.lstsq(G * sc[:, None], r * sc, rcond=None)
     states = ys + np.einsum("koj,j->ko", free, x0)
     u = w - states @ K.ravel()
-    if return_x0:
-        return states[:, [0, 2]], u, x0
     return states[:, [0, 2]], u
 
 
@@ -231,15 +227,15 @@ def _fit(A, B, data: IdData, feedback, controller, grey=None):
     ym = np.column_stack([data.x, data.theta])
     friction = grey is not None
     if feedback is not None and data.e is not None:
-        yhat, _, x0 = simulate_closed_loop(A, B, feedback, data.e, data.dt_s, reference=data.reference, y_measured=ym,
-                                          return_x0=True)
-        kind = "closed-loop simulation"
         if friction:
             # from the logged start at rest, as the controller branch: the linear model's least-squares start
             # is that model's, and a stick-slip loop run from it drifts off the log
             yhat = simulate_grey_state_feedback(grey[0], grey[1], feedback, data.e, data.dt_s,
                                                 reference=data.reference, x0=[data.x[0], 0.0, data.theta[0], 0.0])
-            kind += " of the grey box with friction"
+            kind = "closed-loop simulation of the grey box with friction"
+        else:
+            yhat, _ = simulate_closed_loop(A, B, feedback, data.e, data.dt_s, reference=data.reference, y_measured=ym)
+            kind = "closed-loop simulation"
     elif controller is not None and data.e is not None:
         yhat = _simulate_with_controller(A, B, controller, data.e, data.dt_s, data.reference,
                                          x0=[data.x[0], 0.0, data.theta[0], 0.0], chain=data.chain, grey=grey)
