@@ -441,19 +441,26 @@ def identify_ball(t, x, alpha, *, g: float = 9.81, options: BallOptions = BallOp
     return _assemble(t, x, alpha, dt, n_est, n_val, fits, g, options, checks)
 
 
+def _horizon_fits(states, Ad, W, x, n_est: int, n_val: int, skip: int, horizons) -> dict[str, float]:
+    """The k-step-ahead prediction fit (%) for each horizon k, over the held-out part (from ``n_est``; the whole
+    log after ``skip`` where nothing is held out), each prediction made from samples of that part only."""
+    first = n_est if n_val else skip
+    vs = np.arange(len(x))[first:]
+    out = {}
+    for h in horizons:
+        ph = ball_predictions(states, Ad, W, h)
+        idx = vs[vs - h + 1 >= first]
+        out[str(h)] = fit_percent(x[idx], ph[idx]) if len(idx) > 2 else float("nan")
+    return out
+
+
 def _assemble(t, x, alpha, dt, n_est, n_val, fits, g, options, checks: bool = True) -> BallResult:
     out = {}
     for with_p, (prob, sol, s2, cov, cond) in fits.items():
         v = prob.values(sol.x)
         full = _Problem(t, alpha, x, dt, prob.free, prob.fixed, prob.skip)
-        e, states, (Ad, W, K, u) = full.innovations(v, return_state=True)
-        pred = {}
-        vs = slice(n_est, None) if n_val else slice(prob.skip, None)
-        for h in options.horizons:
-            ph = ball_predictions(states, Ad, W, h)
-            idx = np.arange(len(x))[vs]
-            idx = idx[idx - h + 1 >= (n_est if n_val else prob.skip)]
-            pred[str(h)] = fit_percent(x[idx], ph[idx]) if len(idx) > 2 else float("nan")
+        e, states, (Ad, W, _, _) = full.innovations(v, return_state=True)
+        pred = _horizon_fits(states, Ad, W, x, n_est, n_val, prob.skip, options.horizons)
         out[with_p] = dict(prob=prob, sol=sol, s2=s2, cov=cov, cond=cond, v=v, e=e, pred=pred)
     # the position term only where it predicts the held-out part better (10 steps, by a point or more)
     choice = False
@@ -506,14 +513,8 @@ def _baseline(t, x, alpha, dt, n_est, n_val, skip, options) -> dict[str, float]:
     best = _fit(prob, z0, lo, hi)[0]
     v = prob.values(best.x)
     full = _Problem(t, alpha, x, dt, free, fixed, skip)
-    _, states, (Ad, W, K, u) = full.innovations(v, return_state=True)
-    out = {}
-    vs = np.arange(len(x))[n_est:] if n_val else np.arange(len(x))[skip:]
-    for h in options.horizons:
-        ph = ball_predictions(states, Ad, W, h)
-        idx = vs[vs - h + 1 >= (n_est if n_val else skip)]
-        out[str(h)] = fit_percent(x[idx], ph[idx]) if len(idx) > 2 else float("nan")
-    return out
+    _, states, (Ad, W, _, _) = full.innovations(v, return_state=True)
+    return _horizon_fits(states, Ad, W, x, n_est, n_val, skip, options.horizons)
 
 
 def _autocorr(e: np.ndarray, lags: int) -> list[float]:
