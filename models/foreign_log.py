@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import io
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,7 +30,8 @@ from typing import Mapping
 
 import numpy as np
 
-from .runlog import FORMAT, MAGIC, LogError, check_log_path, non_finite, read_log, read_meta, write_log
+from .files import InputFileError, open_input
+from .runlog import FORMAT, MAGIC, LogError, _is_float, check_log_path, non_finite, read_log, read_meta, write_log
 
 __all__ = ["FIELDS", "INPUT_FIELDS", "UNIT_FACTORS", "ForeignLogError", "ImportOptions", "ImportResult", "read_table",
            "parse_map", "parse_scale", "import_log"]
@@ -137,14 +139,6 @@ def parse_scale(texts) -> dict[str, float]:
 # --------------------------------------------------------------------------------------------
 # reading a foreign table
 # --------------------------------------------------------------------------------------------
-def _is_number(s: str) -> bool:
-    try:
-        float(s)
-        return True
-    except ValueError:
-        return False
-
-
 def _splitter(line: str):
     """The delimiter of a data line: comma, semicolon, else whitespace (None: spaces and tabs alike)."""
     for d in (",", ";"):
@@ -179,14 +173,11 @@ def read_table(path: str | Path) -> tuple[list[str], np.ndarray, list[str], dict
         the first, or a cell that is not a number (the line and column are named).
     """
     p = Path(path)
-    if p.is_dir():
-        raise ForeignLogError(f"{p}: is a folder, not a log file")
     try:
-        fh = open(p, encoding="utf-8-sig", newline="")
-    except FileNotFoundError:
-        raise ForeignLogError(f"{p}: log file not found") from None
-    except OSError as exc:
-        raise ForeignLogError(f"{p}: cannot read the log ({exc.strerror or exc})") from None
+        raw, _ = open_input(p, "log")      # a regular file within the log limit: no FIFO, device or folder
+    except InputFileError as exc:
+        raise ForeignLogError(str(exc)) from None
+    fh = io.TextIOWrapper(raw, encoding="utf-8-sig", newline="")
     comments: list[str] = []
     names: list[str] | None = None
     delim = "unset"
@@ -205,7 +196,7 @@ def read_table(path: str | Path) -> tuple[list[str], np.ndarray, list[str], dict
                     delim = _splitter(line)
                 cells = _split(line, delim)
                 if names is None:
-                    if not all(_is_number(c) for c in cells):
+                    if not all(_is_float(c) for c in cells):
                         names = [c if c else f"col{i}" for i, c in enumerate(cells)]
                         continue
                     names = [f"col{i}" for i in range(len(cells))]
@@ -215,7 +206,7 @@ def read_table(path: str | Path) -> tuple[list[str], np.ndarray, list[str], dict
                 try:
                     rows.append([float(c) for c in cells])
                 except ValueError:
-                    bad = next(i for i, c in enumerate(cells) if not _is_number(c))
+                    bad = next(i for i, c in enumerate(cells) if not _is_float(c))
                     raise ForeignLogError(f"{p}: line {lineno}: column {names[bad]!r} is not a number: "
                                           f"{cells[bad]!r}") from None
                 if first_data is None:

@@ -230,3 +230,18 @@ def test_the_mastrogiacomo_sine_runs_import(name, tmp_path, capsys):
     assert main(["import-log", str(src), "--out", str(out), "--map", "t=col0,x=col1", "--json"]) == 0
     s = json.loads(capsys.readouterr().out)
     assert s["input"] is None and s["dt_s"] == pytest.approx(0.02, rel=1e-6) and s["samples"] > 1000
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="a FIFO needs POSIX")
+def test_a_fifo_or_a_device_is_one_line_and_nothing_is_written(tmp_path, capsys):
+    """import-log reads its source through models.files.open_input, as every other input: a FIFO would block
+    and /dev/zero would never end; both are refused before any read, exit 2, one line, no output folder."""
+    from ballbeam.tools.cli import main
+    fifo = tmp_path / "pipe.csv"
+    os.mkfifo(fifo)
+    for src, words in ((fifo, "FIFO"), ("/dev/zero", "device")):
+        out = tmp_path / f"out_{words}"
+        rc = main(["import-log", str(src), "--out", str(out), "--map", "t=col0,x=col1,beam_angle=col2"])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and len(err.splitlines()) == 1 and words in err, err
+        assert not out.exists()
