@@ -338,17 +338,8 @@ def _run_ball(args, spec, meta, data, angle: str, vf: float) -> int:
         "source": meta.get("source"), "details": res.details, "warnings": list(res.warnings),
     }
 
-    def clean(v):
-        if isinstance(v, dict):
-            return {str(k): clean(x) for k, x in v.items()}
-        if isinstance(v, (list, tuple)):
-            return [clean(x) for x in v]
-        if isinstance(v, (float, np.floating)):
-            return float(v) if math.isfinite(v) else None
-        if isinstance(v, np.integer):
-            return int(v)
-        return v
-    out = clean(out)
+    from ballbeam.control.identify.result import json_ready
+    out = json_ready(out)
     if args.write_spec:
         text = ball_overlay_text(p["rolling_factor"], se.get("rolling_factor", math.nan), spec,
                                  log_name=Path(args.log).name, base=str(Path(args.spec).resolve()) if args.spec and

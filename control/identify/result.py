@@ -11,7 +11,24 @@ import numpy as np
 from .blocks import _parse_entry
 from .data import STATES, fit_percent
 
-__all__ = ["IdentificationResult"]
+__all__ = ["IdentificationResult", "json_ready"]
+
+
+def json_ready(v):
+    """``v`` with numpy scalars and arrays as Python numbers and lists, NaN and infinities as None (so that
+    ``json.dumps`` writes strict JSON), dict keys as strings; nested dicts, lists and tuples alike."""
+    if isinstance(v, dict):
+        return {str(k): json_ready(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [json_ready(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return json_ready(v.tolist())
+    if isinstance(v, (np.floating, float)):
+        f = float(v)
+        return f if math.isfinite(f) else None
+    if isinstance(v, np.integer):
+        return int(v)
+    return v
 
 
 # --------------------------------------------------------------------------------------
@@ -67,20 +84,7 @@ class IdentificationResult:
 
     def to_json(self) -> dict:
         """One JSON-ready object: A, B (nested lists), parameters, stderr, fit_percent, ..."""
-        def clean(v):
-            if isinstance(v, dict):
-                return {str(k): clean(x) for k, x in v.items()}
-            if isinstance(v, (list, tuple)):
-                return [clean(x) for x in v]
-            if isinstance(v, np.ndarray):
-                return clean(v.tolist())
-            if isinstance(v, (np.floating, float)):
-                f = float(v)
-                return f if math.isfinite(f) else None
-            if isinstance(v, (np.integer,)):
-                return int(v)
-            return v
-        return clean({
+        return json_ready({
             "method": self.method, "states": list(STATES), "inputs": ["u"], "outputs": ["x", "theta"],
             "A": self.A, "B": self.B, "C": self.C, "D": self.D,
             "parameters": self.parameters, "stderr": self.stderr, "fit_percent": self.fit_percent,
