@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,6 +12,9 @@ import pytest
 gym = pytest.importorskip("gymnasium", reason="the gym extra (gymnasium) is not installed")
 
 import ballbeam.gym as bg  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).parent))
+import warm  # noqa: E402
 
 
 def _make(**kw):
@@ -188,12 +193,10 @@ out.write("not reached\n")
 
 @pytest.mark.parametrize("when", ["between", "in_step"])
 def test_sigterm_ends_the_program_at_0_V_with_the_board_closed(tmp_path, when):
-    import subprocess
-    import sys
+    # a child forked from a warm Python (tests/warm.py), in tmp_path: not the repository, whose control/
+    # folder would shadow python-control on the child's path
+    p = warm.run(SIGNAL_CHILD, tmp_path, timeout=120, args=(tmp_path / "board.txt", when))
     rec = tmp_path / "board.txt"
-    # cwd: not the repository, whose control/ folder would shadow python-control on the child's path
-    p = subprocess.run([sys.executable, "-c", SIGNAL_CHILD, str(rec), when], capture_output=True, text=True,
-                       timeout=120, cwd=str(tmp_path))
     assert p.returncode == 128 + 15, p.stderr[-2000:]
     lines = rec.read_text().splitlines()
     assert "running" in lines and "not reached" not in lines
@@ -237,12 +240,8 @@ def test_a_read_that_hangs_inside_step_cannot_hold_sigterm(tmp_path):
     and one line; the card's watchdog, armed with 0 V expiry states on every output, zeroes the output."""
     import json
     import signal
-    import subprocess
-    import sys
-    from pathlib import Path
     state = tmp_path / "card.json"
-    p = subprocess.Popen([sys.executable, "-c", HANG_CHILD, str(state), str(Path(__file__).parent)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(tmp_path))
+    p = warm.start(HANG_CHILD, tmp_path, args=(state, Path(__file__).parent))
     t0 = time.monotonic()
     hung = tmp_path / "card.json.hung"
     while not hung.exists():                        # the read is hung now, however loaded the machine

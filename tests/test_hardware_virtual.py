@@ -7,10 +7,10 @@ App. F.3.1 (1 kHz loop), App. F.4.2 (4.8 V board limit).
 import math
 import os
 import signal
-import subprocess
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,6 +23,9 @@ from ballbeam.hardware.safety import FLAG_STOPPED
 from ballbeam.twin.virtual import VirtualBoard
 from ballbeam.twin.scenario import Reference, Scenario
 from ballbeam.twin.sim import simulate
+
+sys.path.insert(0, str(Path(__file__).parent))
+import warm  # noqa: E402
 
 DT = 1e-3  # App. F.3.1
 
@@ -329,7 +332,7 @@ def test_killed_run_leaves_a_readable_log(tmp_path):
         run_loop(VirtualBoard(spec, 1e-3, plant="nonlinear"), c, spec, reference_m=np.zeros(20000),
                  options=LoopOptions(log_path={str(log)!r}))
     """)
-    p = subprocess.Popen([sys.executable, "-c", script], cwd=str(tmp_path))
+    p = warm.start(script, tmp_path)        # a child forked from a warm Python (tests/warm.py)
     try:
         t0 = time.monotonic()
         rows = 0

@@ -1,14 +1,16 @@
 """Every stop signal, and a hung driver call, against the fake Q4 in a child process.
 
-Each case runs ``ballbeam rig run --board q4`` (or ``rig check``) in a subprocess on the fake
+Each case runs ``ballbeam rig run --board q4`` (or ``rig check``) in a child process on the fake
 driver (tests/fake_quanser.py, paced at 1 kHz), sends the signal once the log has rows (or the
 board is in use before the loop took it over), and checks states, not timings: the exit status
 (128 + the signal), the log (plain CSV, readable, rows up to the stop) and its sidecar's stop
 record, and, where the process could still run its way out, that every output ended at 0 V, the
 card was closed last, and nothing beyond +-4.8 V was written. With a hung read the process ends
-(the subprocess's timeout is only a fail-safe) without making another HIL call; the armed
+(the child's timeout is only a fail-safe) without making another HIL call; the armed
 watchdog (0 V expiry states, 100 ms) is then what zeroes the output, and the log records that the
-run was abandoned.
+run was abandoned. The children are forked from a warm Python (tests/warm.py) that has the
+imports done: a child is the program's process from ``main`` on, without the 4-5 s of CPU that
+starting Python and importing python-control cost each one.
 """
 
 from __future__ import annotations
@@ -16,7 +18,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import subprocess
 import sys
 import textwrap
 import time
@@ -25,6 +26,9 @@ from pathlib import Path
 import pytest
 
 from ballbeam.models.runlog import read_log
+
+sys.path.insert(0, str(Path(__file__).parent))
+import warm  # noqa: E402
 
 pytestmark = pytest.mark.skipif(sys.platform.startswith("win"), reason="POSIX signal delivery")
 
@@ -53,9 +57,7 @@ def _start(tmp_path, stall=None, argv=None, setup="", stdin=None):
     log = tmp_path / "run" / "run.csv"
     argv = (argv or RUN) + (["--out", str(log.parent)] if argv is None else [])
     code = SCRIPT.format(tests=str(TESTS), stall=repr(stall or {}), argv=argv, setup=setup)
-    p = subprocess.Popen([sys.executable, "-c", code], cwd=str(tmp_path), stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, stdin=stdin)
-    return p, log
+    return warm.start(code, cwd=tmp_path, stdin=stdin), log
 
 
 def _rows(log: Path) -> int:
