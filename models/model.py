@@ -278,17 +278,16 @@ def state4(model: mujoco.MjModel, data: mujoco.MjData, ix: RigIndices | None = N
     Computed from qpos/qvel (no ``mj_forward`` needed after a step).
     """
     ix = indices(model) if ix is None else ix
-    theta = float(data.qpos[ix.hinge_qpos])
-    c, s = np.cos(theta), np.sin(theta)
-    rot = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    q, v = data.qpos, data.qvel
+    theta, td = q.item(ix.hinge_qpos), v.item(ix.hinge_dof)
     o = hinge_origin_m(model, ix)
-    r = data.qpos[ix.ball_qpos:ix.ball_qpos + 3] - o
-    v = data.qvel[ix.ball_dof:ix.ball_dof + 3]
-    td = float(data.qvel[ix.hinge_dof])
-    w = np.array([0.0, td, 0.0])
-    rb = rot.T @ r
-    vb = rot.T @ (v - np.cross(w, r))
-    return np.array([rb[0], vb[0], theta, td])
+    px, pz = q.item(ix.ball_qpos), q.item(ix.ball_qpos + 2)
+    # the ball's velocity relative to the beam turning at w = (0, td, 0) about the hinge: v - w x r, whose
+    # x and z parts are these (scalar arithmetic: numpy's cross of 3-vectors cost ~70 us a call)
+    vx = v.item(ix.ball_dof) - td * (pz - o[2])
+    vz = v.item(ix.ball_dof + 2) + td * (px - o[0])
+    # both into the beam's frame by the one rotation of ball_x_m (the relative velocity has no origin)
+    return np.array([ball_x_m(theta, px, pz, o), ball_x_m(theta, vx, vz, (0.0, 0.0, 0.0)), theta, td])
 
 
 def motor_current_A(model: mujoco.MjModel, data: mujoco.MjData, spec: RigSpec | None = None) -> float:
