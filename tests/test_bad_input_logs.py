@@ -87,13 +87,15 @@ def test_a_bad_row_is_named_by_its_line(tmp_path, monkeypatch, body, words):
 
 
 def test_memory_beyond_the_arrays_is_under_100_bytes_a_row(tmp_path, monkeypatch):
-    """tracemalloc's peak over reads of 50000 and 250000 rows of 13 columns (a rig log's count), less
+    """tracemalloc's peak over reads of 10000 and 60000 rows of 13 columns (a rig log's count), less
     the arrays returned: the slope between the two, the memory a row costs beyond its 104 B of
-    arrays, is within the issue's ~100 B (before: about 2 kB); what does not grow with the rows is
-    one block of text and its parse (1 MiB blocks here, 8 MiB by default)."""
-    monkeypatch.setattr(rl, "_BLOCK_BYTES", 1 << 20)
+    arrays, is within the issue's ~100 B (before: about 2 kB; measured now: under 10 B); what does not
+    grow with the rows is one block of text and its parse (256 KiB blocks here, 10 and more a file, 8 MiB
+    by default; measured: 1.2 MB, under 5 blocks)."""
+    block = 1 << 18
+    monkeypatch.setattr(rl, "_BLOCK_BYTES", block)
     beyond = []
-    for n in (50_000, 250_000):
+    for n in (10_000, 60_000):
         p = tmp_path / f"r{n}.csv"
         _write(p, n, ncol=13)
         tracemalloc.start()
@@ -105,9 +107,9 @@ def test_memory_beyond_the_arrays_is_under_100_bytes_a_row(tmp_path, monkeypatch
         assert d["t"].size == n
         beyond.append(peak - 13 * n * 8)
         del d
-    per_row = (beyond[1] - beyond[0]) / 200_000
+    per_row = (beyond[1] - beyond[0]) / 50_000
     assert per_row < 100, per_row
-    assert beyond[0] < 40e6, beyond      # the constant part: a block and its parse
+    assert beyond[0] < 16 * block, beyond      # the constant part: a block and its parse
 
 
 @pytest.mark.parametrize("t,meta,words", [
