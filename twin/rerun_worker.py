@@ -29,14 +29,14 @@ class _LiveWorker:
     def __init__(self, config: dict, rec=None):
         from ballbeam.models.model import load_model
 
-        from .shadow import ClosedLoopTwin, ShadowTwin
-
         self.cfg = config
         spec = config["spec"]
         self.dt = dt = config["dt_s"]
         # the twins are built (models compiled, modules imported) before the loop starts, and put
         # on the rig's state at the first sample (the real ball is placed by hand)
         self.twins = []
+        if config["twins"]:       # the twins' plants import python-control (about 4 s): only when there are twins
+            from .shadow import ClosedLoopTwin, ShadowTwin
         for i, kind in enumerate(config["twins"]):
             # the first twin is the ghost and the residuals' reference, under twin/; a second one is
             # named for what it is: shadow/... or closed_loop/...
