@@ -36,8 +36,14 @@ def test_cli_from_the_checkout_is_one_line_and_the_fix_works():
     assert p.stdout == ""
     ok = _run(["-P", "-m", "ballbeam.tools.cli", "design", "--preset", "4.6"], ROOT)
     assert ok.returncode == 0 and "design 4.6" in ok.stdout
-    ok = _run(["-m", "ballbeam.tools.cli", "design", "--preset", "4.6"], ROOT, PYTHONSAFEPATH="1")
-    assert ok.returncode == 0 and "design 4.6" in ok.stdout
+    # PYTHONSAFEPATH=1 is -P's environment form: from the checkout it finds python-control, not the
+    # checkout's control/ (found, not imported: the import is the 4 s the -P run above already paid)
+    where = "import importlib.util; print(importlib.util.find_spec('control').origin)"
+    ok = _run(["-c", where], ROOT, PYTHONSAFEPATH="1")
+    assert ok.returncode == 0 and Path(ok.stdout.strip()).parent.name == "control", ok.stderr
+    assert Path(ok.stdout.strip()).parent != ROOT / "control"
+    shadowed = _run(["-c", where], ROOT)          # without it, the checkout's is found first
+    assert Path(shadowed.stdout.strip()).parent == ROOT / "control"
 
 
 def test_any_other_control_module_first_on_the_path(tmp_path):
