@@ -250,7 +250,10 @@ def _run(board: Board, controller, spec, ref, exc_l, dt, o: LoopOptions, limits:
                 writer.open()
                 live.log_path = writer.path
             if gc_was:
-                gc.collect()
+                # no collection pauses in the loop; what the bring-up left is freed first. The young
+                # generations only: a full collection walks every object of the process (0.1-0.3 s
+                # in a large one) and frees nothing the disabled collector would miss in the loop
+                gc.collect(1)
                 gc.disable()
             # last, so that neither expires nor fills its buffer before the first sample; the
             # amplifier is enabled only once the watchdog that disables it again is armed
