@@ -201,7 +201,7 @@ def test_bb01_runs_on_a_q2_usb(q2, tmp_path, capsys):
     q2.motor = _servo()      # the servo as Quanser's code has it wired: positive DAC volts turn theta negative
     log = tmp_path / "q2" / "run.csv"
     rc = main(["rig", "run", "--spec", "bb01", "--board", "q2_usb", "--duration", "0.3", "--reference", "0.0",
-               "--out", str(log.parent), "--json", "--ball-placed"])
+               "--out", str(log.parent), "--json", "--ball-placed", "--deadline-ms", "1000"])
     out = json.loads(capsys.readouterr().out)
     assert rc == 0 and out["samples"] == 30 and out["board"] == "quanser:q2_usb:0"
     names = q2.names()
@@ -317,7 +317,9 @@ def test_the_sign_check_on_the_virtual_bb01_sees_the_twins_servo_under_quanser_s
 
 
 # --- a real BB01's start: level, hold while the ball is placed, then the loop (hardware/levelling.py) ----
-RUN_Q2 = ["rig", "run", "--spec", "bb01", "--board", "q2_usb", "--reference", "0.0"]
+# a 1 s deadline: these tests are of the levelling and the hold, not of the host's scheduling (a loaded
+# machine served a tick 22 ms late against the 20 ms default, a stop the deadline tests check themselves)
+RUN_Q2 = ["rig", "run", "--spec", "bb01", "--board", "q2_usb", "--reference", "0.0", "--deadline-ms", "1000"]
 
 
 def test_only_a_real_lever_arm_rig_levels_before_its_run(bb01):
@@ -417,7 +419,7 @@ def test_a_beam_that_does_not_follow_the_levelling_stops_it_at_0_V(q2, tmp_path,
     p = tmp_path / "wrong.toml"
     p.write_text('[overlay]\nbase = "bb01"\n\n[motor_friction]\npolarity = 1\n', encoding="utf-8")
     rc = main(["rig", "run", "--spec", str(p), "--board", "q2_usb", "--reference", "0.0", "--duration", "1",
-               "--no-log", "--ball-placed", "--skip-sign-check", "--json"])
+               "--deadline-ms", "1000", "--no-log", "--ball-placed", "--skip-sign-check", "--json"])
     out = json.loads(capsys.readouterr().out)
     assert rc == 1 and out["stop_reason"] == "not_level" and out["samples"] == 0
     assert "motor_friction.polarity" in out["stop_detail"] and "behind its setpoint" in out["stop_detail"]

@@ -60,7 +60,9 @@ def card(request):
 
 def _run(spec, kind, volts=0.0, n=20, **kw):
     dt = 1.0 / spec.sampling.control_rate_Hz
-    opts = dict(ramp_s=0.0, handle_signals=False, low_pass=False)
+    # a 1 s deadline unless a test gives one: these are of bring-up and the way out, not of the host's
+    # scheduling (on a loaded machine a tick served over 20 ms late stopped a run before its fault)
+    opts = dict(ramp_s=0.0, handle_signals=False, low_pass=False, deadline_s=1.0)
     opts.update(kw)
     return run_loop(open_board(kind, spec), Hold(volts, dt), spec, np.zeros(n), options=LoopOptions(**opts))
 

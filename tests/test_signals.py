@@ -216,7 +216,8 @@ def _marked_ask(prompt):
     return _ask(prompt)
 _lv.ask_on_terminal = _marked_ask
 """
-BB01_RUN = ["rig", "run", "--spec", "bb01", "--board", "q2_usb", "--duration", "20", "--reference", "0.0"]
+BB01_RUN = ["rig", "run", "--spec", "bb01", "--board", "q2_usb", "--duration", "20", "--reference", "0.0",
+            "--deadline-ms", "1000"]          # a stop by signal, not by a loaded host's late tick
 
 
 def _sidecar(log: Path) -> dict:

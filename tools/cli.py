@@ -13,6 +13,7 @@ types); nothing is written in that case.
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import sys
 
@@ -100,7 +101,7 @@ def build_parser() -> argparse.ArgumentParser:
                 continue  # command not built yet
             raise
         p = mod.add_parser(sub, name)
-        p.set_defaults(_run=mod.run)
+        p.set_defaults(_run=lambda args, mod=mod: mod.run(args))    # looked up at the call: main's parser is kept
     add_overwrite_args(parser)            # no output is clobbered without --overwrite
     for _, p in all_parsers(parser):      # every subcommand's help shows the defaults
         p.formatter_class = HelpFormatter
@@ -131,9 +132,16 @@ def _join_negative_values(argv: list[str]) -> list[str]:
     return out
 
 
+@functools.lru_cache(maxsize=1)
+def _parser() -> argparse.ArgumentParser:
+    """main's parser, built once a process (20 ms; argparse keeps no state between parses): a program
+    that calls main again and again (a script, the tests) builds it once."""
+    return build_parser()
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser()
+    parser = _parser()
     args = parser.parse_args(_join_negative_values(argv))
     if not getattr(args, "_run", None):
         parser.print_help()

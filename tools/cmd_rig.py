@@ -101,7 +101,6 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
                         "0.3 s), so its gap is the model's error over that horizon, not the unstable open loop's "
                         "drift; default 0, never")
     add_spec_arg(r)
-    r.set_defaults(_run=run)
 
     c = rs.add_parser("check", help="open the board, read every channel, write 0 V, check the sign, report",
                       description="Open the board, read every input channel a number of times, write 0 V to the "
@@ -112,7 +111,6 @@ def add_parser(sub, name: str) -> argparse.ArgumentParser:
     c.add_argument("--samples", type=int, default=100, help="readings to take, 1 to 100000 (default 100)")
     c.add_argument("--json", action="store_true", help="print the report as one JSON object")
     add_spec_arg(c)
-    c.set_defaults(_run=run)
     return p
 
 
