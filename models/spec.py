@@ -12,7 +12,9 @@ property computed here, so no number is typed twice.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import functools
 import math
 import tomllib
 from dataclasses import dataclass, field, fields
@@ -336,6 +338,14 @@ def data_path(name: str) -> Path:
     return Path(str(resources.files(__package__).joinpath("data", name)))
 
 
+@functools.lru_cache(maxsize=8)
+def _parse_toml(text: str) -> dict:
+    """The parse of a spec's text, kept for the next load of the same text (tomllib takes ~14 ms for the
+    built-in spec, which a run loads several times: the spec, the ceiling of the hard limits, an overlay's
+    base); the file is read and checked every time."""
+    return tomllib.loads(text)
+
+
 def _read_toml(path: Path) -> dict:
     from .files import InputFileError, read_text
 
@@ -344,7 +354,7 @@ def _read_toml(path: Path) -> dict:
     except InputFileError as exc:
         raise SpecError(str(exc)) from None
     try:
-        return tomllib.loads(text)
+        return copy.deepcopy(_parse_toml(text))        # a copy: the callers pop and merge
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(f"{path}: not valid TOML ({exc})") from None
     except RecursionError:
