@@ -9,7 +9,9 @@ from ballbeam.tools.cli import main  # noqa: E402
 from ballbeam.twin.robustness.engines import KILL_MARKER_ENV  # noqa: E402
 from ballbeam.twin.robustness.study import COLUMNS, StudyOptions, run_study  # noqa: E402
 
-OPTS = dict(controllers=("4.6", "pid"), families=("noise", "all"), nsim=5, duration_s=1.5, seed=11)
+# 3 simulations of 1 s per controller and family: chunks of 2 leave a last chunk of one, a chunk of 3 is
+# the whole set (the rows' equality and the retry do not need longer runs: a row is a function of its draws)
+OPTS = dict(controllers=("4.6", "pid"), families=("noise", "all"), nsim=3, duration_s=1.0, seed=11)
 
 
 def _key(rows):
@@ -29,9 +31,9 @@ def local_rows(spec):
 
 
 def test_ray_rows_equal_the_local_rows(spec, cluster, local_rows):
-    # chunks of 2 on Ray (3 per controller and family, the last of one) against one batch of 5 locally
+    # chunks of 2 on Ray (2 per controller and family, the last of one) against one batch of 3 locally
     res = run_study(spec, StudyOptions(engine="ray", workers=2, chunk_size=2, **OPTS))
-    assert res.ntasks == 2 * 2 * 3
+    assert res.ntasks == 2 * 2 * 2
     assert _key(res.rows) == _key(local_rows)
 
 
@@ -42,7 +44,7 @@ def test_a_killed_worker_is_retried_and_no_simulation_is_lost_or_doubled(spec, c
     res = run_study(spec, StudyOptions(engine="ray", workers=2, chunk_size=3, **OPTS))
     assert marker.exists()                 # one task did kill its worker
     keys = [(r["controller"], r["family"], r["sim"]) for r in res.rows]
-    assert len(keys) == len(set(keys)) == 2 * 2 * 5
+    assert len(keys) == len(set(keys)) == 2 * 2 * 3
     assert _key(res.rows) == _key(local_rows)
 
 
