@@ -191,6 +191,7 @@ out.write("not reached\n")
 """
 
 
+@warm.GROUP
 @pytest.mark.parametrize("when", ["between", "in_step"])
 def test_sigterm_ends_the_program_at_0_V_with_the_board_closed(tmp_path, when):
     # a child forked from a warm Python (tests/warm.py), in tmp_path: not the repository, whose control/
@@ -234,6 +235,7 @@ print("not reached")
 """
 
 
+@warm.GROUP
 def test_a_read_that_hangs_inside_step_cannot_hold_sigterm(tmp_path):
     """The env's board calls run on the supervisor's board thread: a task_read that never returns inside
     step no longer holds SIGTERM (it did, with -2 V on and the card open). The process ends with 128 + 15

@@ -316,6 +316,7 @@ def test_ball_leaving_stops_with_zero(spec, tmp_path):
     assert np.all(np.abs(r.data["board_V"]) <= 4.8)
 
 
+@warm.GROUP
 @pytest.mark.skipif(sys.platform.startswith("win"), reason="SIGKILL")
 def test_killed_run_leaves_a_readable_log(tmp_path):
     """A run killed mid-way (SIGKILL: no cleanup at all) leaves a log up to the last 0.1 s."""

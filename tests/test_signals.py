@@ -30,7 +30,7 @@ from ballbeam.models.runlog import read_log
 sys.path.insert(0, str(Path(__file__).parent))
 import warm  # noqa: E402
 
-pytestmark = pytest.mark.skipif(sys.platform.startswith("win"), reason="POSIX signal delivery")
+pytestmark = [pytest.mark.skipif(sys.platform.startswith("win"), reason="POSIX signal delivery"), warm.GROUP]
 
 TESTS = Path(__file__).parent
 

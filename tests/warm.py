@@ -23,6 +23,11 @@ import tempfile
 import threading
 from pathlib import Path
 
+import pytest
+
+#: the mark of every test that starts warm children: they run on one xdist worker, which starts one server
+GROUP = pytest.mark.xdist_group("warm")
+
 #: what the server imports once: what a rig run, the gym's rig env and their fakes import
 PRELOAD = ("numpy", "scipy.linalg", "control", "mujoco", "gymnasium", "ballbeam.control.presets",
            "ballbeam.control.runtime", "ballbeam.tools.cli", "ballbeam.models.runlog", "ballbeam.hardware.loop",
