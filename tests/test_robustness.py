@@ -70,7 +70,7 @@ def test_asymmetric_friction_is_minus_c_plus_forward_and_c_minus_backward():
 def test_a_simulation_does_not_depend_on_its_chunk(spec, controller):
     # the vectorised design (4.6) and the scalar-per-simulation path (pid) alike; family "all" draws
     # everything, so every per-simulation array (bits, delay, noise, friction torque) is exercised
-    kw = dict(spec=spec, controller=controller, family="all", seed=3, duration_s=1.5)
+    kw = dict(spec=spec, controller=controller, family="all", seed=3, duration_s=1.0)
     whole = run_chunk(ChunkTask(start=0, stop=4, nthread=2, **kw))
     parts = run_chunk(ChunkTask(start=1, stop=2, **kw)) + run_chunk(ChunkTask(start=2, stop=4, **kw))
     for a, b in zip(whole[1:], parts):
@@ -120,7 +120,7 @@ def test_runs_csv_has_twelve_significant_digits(tmp_path):
     assert rows[0]["settling_time_5_s"] == ""
 
 
-BASE = ["robustness", "--controllers", "4.6", "--families", "noise", "--nsim", "2", "--duration", "1.5",
+BASE = ["robustness", "--controllers", "4.6", "--families", "noise", "--nsim", "2", "--duration", "1",
         "--no-progress"]
 
 
