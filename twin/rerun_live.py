@@ -103,7 +103,9 @@ class LiveStreamer:
         if capacity < 1024 or capacity & (capacity - 1):
             raise ValueError("capacity must be a power of two of at least 1024")
         self.config = {"spec": spec, "dt_s": float(dt_s), "sink": sink, "save_path": None if save_path is None else str(save_path),
-                       "twins": tuple(twins), "controller": controller,
+                       # the controller's copy only for a closed-loop twin: unpickling it imports the
+                       # controllers' modules and python-control (about 4 s) in the worker
+                       "twins": tuple(twins), "controller": controller if "closed-loop" in twins else None,
                        "x0_m": None if x0_m is None else float(x0_m),
                        "theta0_rad": None if theta0_rad is None else float(theta0_rad), "rate_Hz": float(rate_Hz), "capacity": int(capacity),
                        "poll_s": float(poll_s), "web_port": web_port, "grpc_port": grpc_port, "seed": int(seed),
