@@ -10,6 +10,7 @@ form no cycle either: a helper two files share lives in a module below both.
 from __future__ import annotations
 
 import ast
+import functools
 import tomllib
 from pathlib import Path
 
@@ -17,6 +18,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 ORDER = ("models", "control", "hardware", "twin", "gym", "tools")
+
+pytestmark = pytest.mark.xdist_group("layers")
 
 
 def _packages() -> dict[str, Path]:
@@ -31,9 +34,11 @@ def _module_parts(pkg: str, root: Path, f: Path) -> list[str]:
     return parts[:-1] if parts[-1] == "__init__" else parts
 
 
-def _imports(pkg: str, root: Path, f: Path) -> list[tuple[str, int]]:
+@functools.lru_cache(maxsize=None)
+def _imports(pkg: str, root: Path, f: Path) -> tuple[tuple[str, int], ...]:
     """(dotted name, line) of everything one module imports, relative imports resolved: ``import a.b``
-    gives ``a.b``; ``from m import n`` gives ``m.n`` (a submodule, or a name inside ``m``)."""
+    gives ``a.b``; ``from m import n`` gives ``m.n`` (a submodule, or a name inside ``m``). Parsed once a
+    run for the tests of this module (one xdist group), which read every file."""
     tree = ast.parse(f.read_text(), filename=str(f))
     here = _module_parts(pkg, root, f)
     is_pkg = f.name == "__init__.py"
@@ -49,7 +54,7 @@ def _imports(pkg: str, root: Path, f: Path) -> list[tuple[str, int]]:
             else:
                 mod = node.module or ""
             out += [(f"{mod}.{a.name}", node.lineno) for a in node.names]
-    return out
+    return tuple(out)
 
 
 def imported_packages(pkg: str, root: Path, f: Path) -> set[tuple[str, int]]:
