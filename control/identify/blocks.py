@@ -83,10 +83,10 @@ def _expm_small(M: np.ndarray) -> np.ndarray:
     nrm = float(np.abs(M).sum(axis=1).max())
     sq = max(0, int(math.ceil(math.log2(nrm / 0.5)))) if nrm > 0.5 else 0
     X = M / (2.0 ** sq)
-    n = M.shape[0]
-    E = np.eye(n)
+    eye = np.eye(M.shape[0])
+    E = eye
     for k in range(18, 0, -1):
-        E = np.eye(n) + X @ E / k
+        E = eye + X @ E / k
     for _ in range(sq):
         E = E @ E
     return E
@@ -115,20 +115,26 @@ def _c2d(num, den, dt: float, method: str, hold=None) -> np.ndarray:
     n1, n0 = (num[-2] if len(num) > 1 else 0.0), num[-1]
     if len(num) > 2 and num[0] != 0:
         raise ValueError("block transfer function must be strictly proper")
-    C = np.array([n0, n1])
-    Ad, G1, G2 = hold if hold is not None else _hold_integrals(den, dt)
-    # C adj(zI - Ad) v as a polynomial [z^1, z^0] for a vector v
-    def cadj(v):
-        r0 = np.array([v[0], -Ad[1, 1] * v[0] + Ad[0, 1] * v[1]])
-        r1 = np.array([v[1], Ad[1, 0] * v[0] - Ad[0, 0] * v[1]])
-        return C[0] * r0 + C[1] * r1
+    return _c2d_coefficients(float(n1), float(n0), hold if hold is not None else _hold_integrals(den, dt), method)
+
+
+def _c2d_coefficients(n1: float, n0: float, hold, method: str) -> np.ndarray:
+    """:func:`_c2d` of the numerator ``n1 s + n0`` with the hold integrals ``(Ad, G1, G2)``, in plain floats (the
+    fits' inner loop)."""
+    Ad, G1, G2 = hold
+    (d00, d01), (d10, d11) = Ad.tolist()
+
+    def cadj(v0, v1):
+        # C adj(zI - Ad) v as a polynomial [z^1, z^0], C = [n0, n1]
+        return n0 * v0 + n1 * v1, n0 * (-d11 * v0 + d01 * v1) + n1 * (d10 * v0 - d00 * v1)
+    g10, g11 = G1.tolist()
     if method == "zoh":
-        p = cadj(G1)
-        return np.r_[0.0, p]
+        return np.array([0.0, *cadj(g10, g11)])
     # foh: x+ = Ad x + (G1 - G2) u_k + G2 u_{k+1}
-    p1 = cadj(G2)
-    p0 = cadj(G1 - G2)
-    return np.r_[p1[0], p1[1] + p0[0], p0[1]]
+    g20, g21 = G2.tolist()
+    p10, p11 = cadj(g20, g21)
+    p00, p01 = cadj(g10 - g20, g11 - g21)
+    return np.array([p10, p11 + p00, p01])
 
 
 def _den_d(den, dt: float) -> np.ndarray:
@@ -145,32 +151,40 @@ class _BlockTF:
     num_1: np.ndarray  # a constant disturbance on the block's rate equation, zero-order hold
 
 
-def _block_tf(A: np.ndarray, B: np.ndarray, block: int, dt: float) -> _BlockTF:
-    """Transfer functions of block ``block`` (0 ball, 1 beam) from (other output, u)."""
-    own = [0, 1] if block == 0 else [2, 3]
-    oth = [2, 3] if block == 0 else [0, 1]
-    Ab = A[np.ix_(own, own)]
-    P = A[np.ix_(own, oth)]  # coefficients on the other block's [position, rate]
-    Bb = B[own]
-    a11, a12, a21, a22 = Ab[0, 0], Ab[0, 1], Ab[1, 0], Ab[1, 1]
-    den = np.array([1.0, -(a11 + a22), a11 * a22 - a12 * a21])
-    # first row of adj(sI - Ab) as polynomials in s: [s - a22, a12]
-    r0 = np.array([1.0, -a22])
-    r1 = np.array([a12])
-    # other block's input enters as P[:,0] y + P[:,1] y'
-    num_o = np.polyadd(np.polymul(r0, [P[0, 1], P[0, 0]]), np.polymul(r1, [P[1, 1], P[1, 0]]))
-    num_u = np.polyadd(r0 * Bb[0], r1 * Bb[1])
-    h = _hold_integrals(den, dt)
-    Ad = h[0]
-    den_d = np.array([1.0, -(Ad[0, 0] + Ad[1, 1]), Ad[0, 0] * Ad[1, 1] - Ad[0, 1] * Ad[1, 0]])
-    return _BlockTF(den, den_d, _c2d(num_o, den, dt, "foh", h), _c2d(num_u, den, dt, "zoh", h),
-                    _c2d(r1, den, dt, "zoh", h))
+def _block_tf(A: np.ndarray, B: np.ndarray, block: int, dt: float, hold_cache: dict | None = None) -> _BlockTF:
+    """Transfer functions of block ``block`` (0 ball, 1 beam) from (other output, u).
+
+    In plain floats (the fits' inner loop). ``hold_cache``: a dict for the hold integrals by the
+    block's continuous denominator (the same for every trial step that leaves it alone)."""
+    i, o = (0, 2) if block == 0 else (2, 0)
+    (a11, a12), (a21, a22) = A[i:i + 2, i:i + 2].tolist()
+    (p00, p01), (p10, p11) = A[i:i + 2, o:o + 2].tolist()   # coefficients on the other block's [position, rate]
+    b0, b1 = B[i:i + 2].tolist()
+    den1, den0 = -(a11 + a22), a11 * a22 - a12 * a21
+    # with the first row of adj(sI - Ab), [s - a22, a12], the other block's output entering as
+    # P[:,0] y + P[:,1] y' and u as Bb u: numerators (s - a22)(p01 s + p00) + a12 (p11 s + p10), (s - a22) b0 + a12 b1
+    if p01 != 0:
+        raise ValueError("block transfer function must be strictly proper")
+    no1, no0 = p00 + a12 * p11, -a22 * p00 + a12 * p10
+    nu1, nu0 = b0 + 0.0, -a22 * b0 + a12 * b1
+    key = (den1, den0)
+    h = None if hold_cache is None else hold_cache.get(key)
+    if h is None:
+        h = _hold_integrals((1.0, den1, den0), dt)
+        if hold_cache is not None:
+            if len(hold_cache) > 64:
+                hold_cache.clear()
+            hold_cache[key] = h
+    (d00, d01), (d10, d11) = h[0].tolist()
+    den_d = np.array([1.0, -(d00 + d11), d00 * d11 - d01 * d10])
+    return _BlockTF(np.array([1.0, den1, den0]), den_d, _c2d_coefficients(no1, no0, h, "foh"),
+                    _c2d_coefficients(nu1, nu0, h, "zoh"), _c2d_coefficients(0.0, a12, h, "zoh"))
 
 
 def _cpoly(rho: np.ndarray, dt: float) -> np.ndarray:
     """Monic stable q-polynomial of the disturbance model from log coefficients of s^2+c1 s+c0."""
     c1, c0 = math.exp(min(rho[0], 50.0)), math.exp(min(rho[1], 50.0))
-    roots = np.roots([1.0, c1, c0])
+    roots = np.linalg.eigvals(np.array([[-c1, -c0], [1.0, 0.0]]))     # np.roots' companion matrix, without its checks
     return np.real(np.poly(np.exp(roots * dt)))
 
 
@@ -197,32 +211,56 @@ class _BlockProblem:
         n = len(self.y)
         self._imp0 = np.zeros(n)
         self._imp0[0] = 1.0
-        self._imp1 = np.zeros(n)
-        self._imp1[1] = 1.0
         self._ones = np.ones(n)
         self.scale = float(np.std(self.y)) or 1.0
+        # the solver's trial points differ in one parameter at a time (its finite-difference Jacobian):
+        # what depends only on the others is kept from the last point (exactly what it would recompute)
+        self._hold_cache: dict = {}
+        self._last_tf: tuple | None = None
+        self._last_c: tuple | None = None
+        self._last_impulse: tuple | None = None
 
     def model(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return _set_entries(self.base_A.copy(), self.base_B.copy(), self.to_entries(p[: self.n_dyn]))
 
+    def _tf(self, p: np.ndarray) -> _BlockTF:
+        """The block's transfer functions at the dynamic parameters ``p[:n_dyn]``."""
+        key = np.asarray(p[: self.n_dyn], dtype=float).tobytes()
+        if self._last_tf is None or self._last_tf[0] != key:
+            A, B = self.model(p)
+            self._last_tf = (key, _block_tf(A, B, self.block, self.dt, self._hold_cache))
+        return self._last_tf[1]
+
+    def _noise_poly(self, rho: np.ndarray) -> np.ndarray:
+        key = np.asarray(rho, dtype=float).tobytes()
+        if self._last_c is None or self._last_c[0] != key:
+            self._last_c = (key, _cpoly(rho, self.dt))
+        return self._last_c[1]
+
+    def _impulse(self, c: np.ndarray) -> np.ndarray:
+        """The impulse response of ``1/c`` (the free response's first basis column; delayed, the second)."""
+        key = c.tobytes()
+        if self._last_impulse is None or self._last_impulse[0] != key:
+            self._last_impulse = (key, signal.lfilter([1.0], c, self._imp0))
+        return self._last_impulse[1]
+
     def residual(self, p: np.ndarray, *, return_parts: bool = False):
-        A, B = self.model(p)
-        tf = _block_tf(A, B, self.block, self.dt)
-        c = tf.den_d if self.noise == "oe" else _cpoly(p[self.n_dyn:], self.dt)
+        tf = self._tf(p)
+        c = tf.den_d if self.noise == "oe" else self._noise_poly(p[self.n_dyn:])
         lf = signal.lfilter
         if self.feedthrough is None:
             y = self.y
         else:
             y = self.y - self.feedthrough(p[: self.n_dyn]) * (self.y_other if self.y_feed is None else self.y_feed)
         r = lf(tf.den_d, c, y) - lf(tf.num_u, c, self.u) - lf(tf.num_o, c, self.y_other)
-        basis = np.column_stack([lf([1.0], c, self._imp0), lf([1.0], c, self._imp1),
-                                 lf(tf.num_1, c, self._ones)])
+        h = self._impulse(c)
+        basis = np.column_stack([h, np.r_[0.0, h[:-1]], lf(tf.num_1, c, self._ones)])   # lfilter of a delayed impulse
         s = self.skip
         if not (np.all(np.isfinite(r)) and np.all(np.isfinite(basis))) or np.abs(basis).max() > 1e150:
             # a trial step far outside the stable region: a large, finite cost the solver rejects
             bad = np.full(len(r) - s, 1e6)
             return (bad, tf, np.zeros(3)) if return_parts else bad
-        coef = _lsq_small(basis[s:], r[s:])
+        coef = _lsq_small(basis[s:], r[s:], checked=True)
         res = (r - basis @ coef)[s:]
         if return_parts:
             return res, tf, coef
@@ -240,21 +278,22 @@ class _BlockProblem:
 
     def simulate(self, p: np.ndarray) -> np.ndarray:
         """Output-error simulation of the block from the measured inputs (initial state fitted)."""
-        A, B = self.model(p)
-        tf = _block_tf(A, B, self.block, self.dt)
+        tf = self._tf(p)
         lf = signal.lfilter
         d = tf.den_d
         forced = lf(tf.num_u, d, self.u) + lf(tf.num_o, d, self.y_other)
-        basis = np.column_stack([lf([1.0], d, self._imp0), lf([1.0], d, self._imp1), lf(tf.num_1, d, self._ones)])
+        h = self._impulse(d)
+        basis = np.column_stack([h, np.r_[0.0, h[:-1]], lf(tf.num_1, d, self._ones)])
         if not (np.all(np.isfinite(forced)) and np.all(np.isfinite(basis))) or np.abs(basis).max() > 1e150:
             return np.full(len(self.y), np.nan)     # the block's free run diverges: no fit to report
         coef = _lsq_small(basis, self.y - forced)
         return forced + basis @ coef
 
 
-def _lsq_small(G: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """Least squares for a few columns, by column-scaled normal equations (fast, adequate)."""
-    if not (np.all(np.isfinite(G)) and np.all(np.isfinite(r))):
+def _lsq_small(G: np.ndarray, r: np.ndarray, checked: bool = False) -> np.ndarray:
+    """Least squares for a few columns, by column-scaled normal equations (fast, adequate); ``checked``: the
+    caller has made sure G and r are finite."""
+    if not checked and not (np.all(np.isfinite(G)) and np.all(np.isfinite(r))):
         raise np.linalg.LinAlgError("least squares on non-finite values")
     sc = np.sqrt(np.einsum("ij,ij->j", G, G))
     sc[sc == 0] = 1.0
@@ -269,7 +308,7 @@ def _fit_block(prob: _BlockProblem, p0: np.ndarray, names: Sequence[str]) -> dic
     else:
         # start the disturbance model at the best of a few predictors: c(s) = (s + p)^2 for
         # p from 1 to 1000 rad/s, and c = a (output error); the criterion is flat near c = a
-        tf = _block_tf(*prob.model(np.asarray(p0, dtype=float)), prob.block, prob.dt)
+        tf = prob._tf(np.asarray(p0, dtype=float))
         starts = [(math.log(max(-tf.den_c[1], 1e-3)), math.log(max(tf.den_c[2], 1e-4)))]
         starts += [(math.log(2.0 * pole), math.log(pole * pole)) for pole in (1.0, 10.0, 100.0, 1000.0)]
         best = min(starts, key=lambda r: float(np.sum(prob.residual(np.r_[p0, r]) ** 2)))
