@@ -41,7 +41,7 @@ from scipy import optimize
 
 from ballbeam.models.runlog import non_finite
 
-from .blocks import _expm_small
+from .blocks import _expm_small, _keep
 from .checks import ball_warnings
 from .data import IdentificationError, fit_percent
 
@@ -235,11 +235,12 @@ def _powers_seq(F, v0, N) -> np.ndarray:
     return np.column_stack([lfilter([v0[j], v1[j] - tr * v0[j]], den, imp) for j in range(2)])
 
 
-def _run(Ad, W, K, y):
+def _run(Ad, W, K, y, H=None):
     """The predictor over the samples from a zero start: the one-step predicted states ``s(i|i-1)`` (N, 2), the
     basis ``H`` (N, 2) of the innovations' dependence on the initial state (``e = E - H s0``), and the
     innovations ``E``. ``s(i+1) = F s(i) + W(i) + K y(i)`` with ``F = Ad - K C`` (``W`` the angle's term over
-    interval i, :class:`_Input`) is a linear filter of its input, so it runs as ``lfilter`` calls."""
+    interval i, :class:`_Input`) is a linear filter of its input, so it runs as ``lfilter`` calls. ``H``: the
+    basis where the caller has it (it depends on ``F`` alone)."""
     from scipy.signal import lfilter
     N = len(y)
     F = Ad - np.outer(K, [1.0, 0.0])
@@ -250,9 +251,14 @@ def _run(Ad, W, K, y):
     S = np.column_stack([lfilter([0.0, 1.0, -f11], den, w[:, 0]) + lfilter([0.0, 0.0, f01], den, w[:, 1]),
                          lfilter([0.0, 0.0, f10], den, w[:, 0]) + lfilter([0.0, 1.0, -f00], den, w[:, 1])])
     E = y - S[:, 0]
-    # the first row of F^i: e0' F^i = (F'^i e0)'
-    H = _powers_seq(F.T, [1.0, 0.0], N)
+    if H is None:
+        H = _free_basis(F, N)
     return S, H, E
+
+
+def _free_basis(F, N: int) -> np.ndarray:
+    """The first row of ``F^i``, i = 0..N-1: ``e0' F^i = (F'^i e0)'``."""
+    return _powers_seq(F.T, [1.0, 0.0], N)
 
 
 @dataclass
@@ -267,6 +273,18 @@ class _Problem:
 
     def __post_init__(self):
         self.inp = _Input(self.t, self.alpha)
+        self._gain_cache: dict = {}
+
+    def _gain_and_basis(self, Ad, Q, lr: float):
+        """The predictor's gain and its free-response basis, kept for the next trial point: they depend on the
+        loss, the position term and the noise ratio only, and the solver's finite differences in the ball gain,
+        the offset and the delay leave those alone."""
+        key = (Ad.tobytes(), Q.tobytes(), lr)
+        got = self._gain_cache.get(key)
+        if got is None:
+            K, _ = _gain(Ad, Q, math.exp(lr))
+            got = _keep(self._gain_cache, key, (K, _free_basis(Ad - np.outer(K, [1.0, 0.0]), len(self.y))))
+        return got
 
     def values(self, z) -> dict[str, float]:
         v = dict(self.fixed)
@@ -276,13 +294,13 @@ class _Problem:
     def predictor(self, v):
         k, a0, c, tau, lr, p = (v[n] for n in _NAMES)
         Ad, G0, G1, Q = _discrete(k, c, p, self.dt)
-        K, S = _gain(Ad, Q, math.exp(lr))
+        K, H = self._gain_and_basis(Ad, Q, lr)
         W, u = self.inp.terms(k, c, p, a0, tau, self.dt, hold=(Ad, G0, G1))
-        return Ad, W, K, u
+        return Ad, W, K, u, H
 
     def innovations(self, v, return_state: bool = False):
-        Ad, W, K, u = self.predictor(v)
-        S, H, E = _run(Ad, W, K, self.y)
+        Ad, W, K, u, H = self.predictor(v)
+        S, H, E = _run(Ad, W, K, self.y, H)
         sl = slice(self.skip, None)
         coef, *_ = np.linalg.lstsq(H[sl], E[sl], rcond=None)
         e = E - H @ coef

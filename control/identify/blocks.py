@@ -167,14 +167,11 @@ def _block_tf(A: np.ndarray, B: np.ndarray, block: int, dt: float, hold_cache: d
         raise ValueError("block transfer function must be strictly proper")
     no1, no0 = p00 + a12 * p11, -a22 * p00 + a12 * p10
     nu1, nu0 = b0 + 0.0, -a22 * b0 + a12 * b1
-    key = (den1, den0)
-    h = None if hold_cache is None else hold_cache.get(key)
+    h = None if hold_cache is None else hold_cache.get((den1, den0))
     if h is None:
         h = _hold_integrals((1.0, den1, den0), dt)
         if hold_cache is not None:
-            if len(hold_cache) > 64:
-                hold_cache.clear()
-            hold_cache[key] = h
+            _keep(hold_cache, (den1, den0), h)
     (d00, d01), (d10, d11) = h[0].tolist()
     den_d = np.array([1.0, -(d00 + d11), d00 * d11 - d01 * d10])
     return _BlockTF(np.array([1.0, den1, den0]), den_d, _c2d_coefficients(no1, no0, h, "foh"),
@@ -186,6 +183,14 @@ def _cpoly(rho: np.ndarray, dt: float) -> np.ndarray:
     c1, c0 = math.exp(min(rho[0], 50.0)), math.exp(min(rho[1], 50.0))
     roots = np.linalg.eigvals(np.array([[-c1, -c0], [1.0, 0.0]]))     # np.roots' companion matrix, without its checks
     return np.real(np.poly(np.exp(roots * dt)))
+
+
+def _keep(cache: dict, key, value, size: int = 16):
+    """Put ``value`` in a small cache of the last trial points' values (emptied when full); return it."""
+    if len(cache) >= size:
+        cache.clear()
+    cache[key] = value
+    return value
 
 
 @dataclass
@@ -213,12 +218,12 @@ class _BlockProblem:
         self._imp0[0] = 1.0
         self._ones = np.ones(n)
         self.scale = float(np.std(self.y)) or 1.0
-        # the solver's trial points differ in one parameter at a time (its finite-difference Jacobian):
-        # what depends only on the others is kept from the last point (exactly what it would recompute)
+        # the solver's trial points differ from its last point in one parameter at a time (its finite-difference
+        # Jacobian): what depends only on the others is kept for the next (exactly what it would recompute)
         self._hold_cache: dict = {}
-        self._last_tf: tuple | None = None
-        self._last_c: tuple | None = None
-        self._last_impulse: tuple | None = None
+        self._tf_cache: dict = {}
+        self._c_cache: dict = {}
+        self._impulse_cache: dict = {}
 
     def model(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return _set_entries(self.base_A.copy(), self.base_B.copy(), self.to_entries(p[: self.n_dyn]))
@@ -226,23 +231,22 @@ class _BlockProblem:
     def _tf(self, p: np.ndarray) -> _BlockTF:
         """The block's transfer functions at the dynamic parameters ``p[:n_dyn]``."""
         key = np.asarray(p[: self.n_dyn], dtype=float).tobytes()
-        if self._last_tf is None or self._last_tf[0] != key:
+        tf = self._tf_cache.get(key)
+        if tf is None:
             A, B = self.model(p)
-            self._last_tf = (key, _block_tf(A, B, self.block, self.dt, self._hold_cache))
-        return self._last_tf[1]
+            tf = _keep(self._tf_cache, key, _block_tf(A, B, self.block, self.dt, self._hold_cache))
+        return tf
 
     def _noise_poly(self, rho: np.ndarray) -> np.ndarray:
         key = np.asarray(rho, dtype=float).tobytes()
-        if self._last_c is None or self._last_c[0] != key:
-            self._last_c = (key, _cpoly(rho, self.dt))
-        return self._last_c[1]
+        c = self._c_cache.get(key)
+        return _keep(self._c_cache, key, _cpoly(rho, self.dt)) if c is None else c
 
     def _impulse(self, c: np.ndarray) -> np.ndarray:
         """The impulse response of ``1/c`` (the free response's first basis column; delayed, the second)."""
         key = c.tobytes()
-        if self._last_impulse is None or self._last_impulse[0] != key:
-            self._last_impulse = (key, signal.lfilter([1.0], c, self._imp0))
-        return self._last_impulse[1]
+        h = self._impulse_cache.get(key)
+        return _keep(self._impulse_cache, key, signal.lfilter([1.0], c, self._imp0)) if h is None else h
 
     def residual(self, p: np.ndarray, *, return_parts: bool = False):
         tf = self._tf(p)
