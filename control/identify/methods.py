@@ -100,7 +100,6 @@ def _grey(data: IdData, spec, fixed: Mapping[str, float], noise, skip, friction:
                                   + ("" if friction else " (the Coulomb levels and the rolling resistance with --friction)"))
     free = [k for k in known if k not in fixed]
     values = {**nominal, **fixed}
-    g = _spec_constants(spec)["g"]
     stderr: dict[str, float] = {}
     det: dict[str, Any] = {"fixed": fixed, "free": free,
                            "model": "x'' = (g theta - c theta'')/rf, theta'' = (M g x - ((K/R) Ke + b) theta' "
@@ -109,7 +108,7 @@ def _grey(data: IdData, spec, fixed: Mapping[str, float], noise, skip, friction:
     cov_all = {}
     blocks = {0: [k for k in free if k in _BALL_GREY],
               1: [k for k in free if k not in _BALL_GREY and k != ROLLING_RESISTANCE]}
-    rr_cov = None
+    rr_cov = ball_fit = None
     if friction:
         base = data.theta if data.theta_ball is None else data.theta_ball
         sg = _ball_direction(data)
@@ -119,9 +118,8 @@ def _grey(data: IdData, spec, fixed: Mapping[str, float], noise, skip, friction:
             if not blocks[0]:
                 raise IdentificationError("grey box: the rolling resistance is fitted with the ball row; with "
                                           "rolling_factor and coupling_length_m fixed, fix rolling_resistance_coefficient too")
-            crr, crr_var, det["rolling_resistance"] = _fit_rolling_resistance(
-                data, spec, base, sg, {k: values[k] for k in GREY_PARAMETERS if k not in _BALL_GREY},
-                {k: fixed[k] for k in _BALL_GREY if k in fixed}, noise, skip, nominal[ROLLING_RESISTANCE])
+            crr, crr_var, det["rolling_resistance"], ball_fit = _fit_rolling_resistance(
+                data, spec, base, sg, values, blocks[0], noise, skip, nominal[ROLLING_RESISTANCE])
             rr_cov = crr_var
         values[ROLLING_RESISTANCE] = crr
         data = replace(data, theta_ball=base - crr * sg)
@@ -139,35 +137,21 @@ def _grey(data: IdData, spec, fixed: Mapping[str, float], noise, skip, friction:
             cov_all[blk] = (fnames, fcov)
             det["beam"] = fdet
             continue
-        y, yo, u = data.block_signals(blk)
-        y_feed = None
         if blk == 0:
-            # the ball row in its direct form x = 1/(rf s^2) g theta_e - (c/rf) theta: no beam
-            # parameters; with the exact kinematics theta_e = sin(theta) + x theta'^2 / g
-            if data.theta_ball is not None:
-                y_feed = data.filtered_theta()
-            def pv(p, names=names):
-                v = dict(values)
-                v.update(zip(names, p))
-                return v["rolling_factor"], v["coupling_length_m"]
-
-            def to_entries(p):
-                return {"A[1,2]": g / pv(p)[0], "A[1,0]": 0.0, "A[1,3]": 0.0, "B[1]": 0.0}
-
-            def feed(p):
-                rf, c = pv(p)
-                return -c / rf
+            # where the rolling resistance was searched for, its search has fitted the ball row at its value
+            f = ball_fit if ball_fit is not None else _fit_ball_row(data, spec, values, names, noise, skip)
         else:
+            y, yo, u = data.block_signals(blk)
+
             def to_entries(p, names=names):
                 v = dict(values)
                 v.update(zip(names, p))
                 ent = grey_entries(v, spec)
                 return {k: ent[k] for k in ("A[3,0]", "A[3,3]", "B[3]")}
-            feed = None
-        A0, B0 = _physical_AB({**grey_entries(values, spec), **to_entries(np.array([values[k] for k in names]))})
-        prob = _BlockProblem(y, yo, u, data.dt_s, blk, A0, B0, to_entries, _block_noise(noise, blk), len(names), skip,
-                             feedthrough=feed, y_feed=y_feed)
-        f = _fit_block(prob, np.array([values[k] for k in names]), names)
+            A0, B0 = _physical_AB({**grey_entries(values, spec), **to_entries(np.array([values[k] for k in names]))})
+            prob = _BlockProblem(y, yo, u, data.dt_s, blk, A0, B0, to_entries, _block_noise(noise, blk), len(names),
+                                 skip)
+            f = _fit_block(prob, np.array([values[k] for k in names]), names)
         for k, v in zip(names, f["p"]):
             values[k] = float(v)
         cov_all[blk] = (names, f["cov"])
@@ -208,19 +192,49 @@ def _grey(data: IdData, spec, fixed: Mapping[str, float], noise, skip, friction:
 ROLLING_RESISTANCE = "rolling_resistance_coefficient"
 
 
-def _fit_rolling_resistance(data: IdData, spec, base, sg, beam_fixed, ball_fixed, noise, skip, start: float):
+def _fit_ball_row(data: IdData, spec, values: Mapping[str, float], names, noise, skip) -> dict:
+    """The grey box's ball block: the parameters ``names`` (of rolling_factor, coupling_length_m) fitted from
+    ``values`` (the others held there); :func:`~.blocks._fit_block`'s result.
+
+    The ball row in its direct form x = 1/(rf s^2) g theta_e - (c/rf) theta: no beam parameters; with the exact
+    kinematics theta_e = sin(theta) + x theta'^2 / g."""
+    g = _spec_constants(spec)["g"]
+    y, yo, u = data.block_signals(0)
+    y_feed = data.filtered_theta() if data.theta_ball is not None else None
+
+    def pv(p):
+        v = dict(values)
+        v.update(zip(names, p))
+        return v["rolling_factor"], v["coupling_length_m"]
+
+    def to_entries(p):
+        return {"A[1,2]": g / pv(p)[0], "A[1,0]": 0.0, "A[1,3]": 0.0, "B[1]": 0.0}
+
+    def feed(p):
+        rf, c = pv(p)
+        return -c / rf
+    p0 = np.array([values[k] for k in names])
+    A0, B0 = _physical_AB({**grey_entries(values, spec), **to_entries(p0)})
+    prob = _BlockProblem(y, yo, u, data.dt_s, 0, A0, B0, to_entries, _block_noise(noise, 0), len(names), skip,
+                         feedthrough=feed, y_feed=y_feed)
+    return _fit_block(prob, p0, names)
+
+
+def _fit_rolling_resistance(data: IdData, spec, base, sg, values, names, noise, skip, start: float):
     """The rolling-resistance coefficient c_rr by the ball row's fit: ``rf x'' = g theta_e - c theta'' - c_rr g
     sign(x')`` (the twin's and the nonlinear plant's Coulomb law on the ball, ``sign(x')`` from the logged x),
     i.e. the ball row's angle input ``theta_e - c_rr sign(x')``. Each candidate c_rr refits rf and c (the ball
     block's output-error fit); c_rr minimises its residual variance by successive parabolic interpolation
     (three starting points 0, c0, 2 c0), and its variance is the residual variance over the parabola's
-    curvature (the Gauss-Newton variance of a one-parameter least-squares fit). Returns (c_rr, variance, details)."""
+    curvature (the Gauss-Newton variance of a one-parameter least-squares fit). ``values``: the grey box's
+    parameters, the free ball ones (``names``) at their start. Returns (c_rr, variance, details, the ball block's
+    fit at c_rr)."""
     n_eff = max(1, data.n - skip - 2)
+    fits = {}
 
     def cost(c):
-        d2 = replace(data, theta_ball=base - c * sg)
-        _, _, _, _, det = _grey(d2, spec, {**beam_fixed, **ball_fixed}, noise, skip)
-        return det["ball"]["residual_std"] ** 2
+        fits[c] = _fit_ball_row(replace(data, theta_ball=base - c * sg), spec, values, names, noise, skip)
+        return math.sqrt(fits[c]["s2"]) ** 2
 
     c0 = start if start > 0 else 1e-3
     pts = {c: cost(c) for c in (0.0, c0, 2.0 * c0)}
@@ -241,7 +255,7 @@ def _fit_rolling_resistance(data: IdData, spec, base, sg, beam_fixed, ball_fixed
     best = min(pts, key=pts.get)
     var = pts[best] / (a2 * n_eff) if a2 > 0 else float("nan")
     return float(best), float(var), {"candidates": {f"{c:.6g}": f for c, f in sorted(pts.items())},
-                                     "model": "rf x'' = g theta_e - c theta'' - c_rr g sign(x')"}
+                                     "model": "rf x'' = g theta_e - c theta'' - c_rr g sign(x')"}, fits[best]
 
 
 def _svf_estimate(data: IdData, cutoff_Hz: tuple[float, float] = (5.0, 20.0)) -> tuple[np.ndarray, np.ndarray]:
