@@ -2,7 +2,8 @@
 
 The acceptance run: the MuJoCo twin with the full chain and noise, the motor's Table 6.2 friction ON and the
 dead-zone compensation ON (the compensated voltage is the logged u, what the motor got), the Sec. 5.3.1 state
-feedback plus the thesis' 12 Hz band-limited excitation at 1 V rms, 20 s at 1 kHz. The truth is the spec's
+feedback plus the thesis' 12 Hz band-limited excitation at 1 V rms at 1 kHz, 10 s to fit and another 20 s (another
+excitation and noise seed) to validate on. The truth is the spec's
 friction law (models/friction.py: the twin is built from it): A[3,3] = -(b_visc + (K/R) Ke)/J_bm, B[3] =
 (K/R)/J_bm, c_pos, c_neg. The fit starts from a spec with the friction far off (viscous 1.5, c_pos 0.7,
 c_neg 2.0 N m), so the result cannot be the start; K/R is held at the datasheet's, as in the friction-free
@@ -35,14 +36,17 @@ def runs():
         return make_controller(d, DT, spec.motor_voltage_limit_V,
                                deadzone=DeadZoneCompensator(polarity=spec.motor_friction.polarity))
 
-    def run(exc_seed, noise_seed, chain=Chain()):
-        exc = bandlimited_noise(20.0, DT, cutoff_Hz=12.0, order=8, rms_V=1.0, seed=exc_seed)
-        r = simulate(spec, ctrl(), Scenario(duration_s=20.0, excitation_V=exc), plant="twin", chain=chain,
+    def run(exc_seed, noise_seed, duration_s, chain=Chain()):
+        exc = bandlimited_noise(duration_s, DT, cutoff_Hz=12.0, order=8, rms_V=1.0, seed=exc_seed)
+        r = simulate(spec, ctrl(), Scenario(duration_s=duration_s, excitation_V=exc), plant="twin", chain=chain,
                      seed=noise_seed)
         assert not r.left_beam
         return r.data
-    return {"spec": spec, "ctrl": ctrl, "fit": run(1, 11), "val": run(2, 12),
-            "val_truth_noiseless": run(2, 0, Chain(noise=False)), "chain": LoopChain.from_spec(spec)}
+    # 10 s pin the parameters down (against 20 s: A[3,3], B[3] -1.5 % against -1.4 %, the Coulomb levels +0.3 %
+    # against +0.5 %, the rolling resistance -13 % against -7 %); the free run that the validation compares with the
+    # noiseless twin's needs the 20 s: over the first 10 s of the same log that twin fits x at 83 %, the model at 74 %
+    return {"spec": spec, "ctrl": ctrl, "fit": run(1, 11, 10.0), "val": run(2, 12, 20.0),
+            "val_truth_noiseless": run(2, 0, 20.0, Chain(noise=False)), "chain": LoopChain.from_spec(spec)}
 
 
 def test_grey_box_with_friction_on_a_friction_twin_log(runs):
@@ -54,18 +58,18 @@ def test_grey_box_with_friction_on_a_friction_twin_log(runs):
                    chain=runs["chain"], friction=True, fixed={"K_over_R_N_m_per_V": kr})
     J = spec.inertia_total_kg_m2
     a33 = -(f.viscous_N_m_s_per_rad + kr * m.back_emf_V_s_per_rad) / J
-    assert res.A[3, 3] == pytest.approx(a33, rel=0.03)          # measured -1.4 %
-    assert res.B[3, 0] == pytest.approx(kr / J, rel=0.03)        # measured -1.3 %
+    assert res.A[3, 3] == pytest.approx(a33, rel=0.03)          # measured -1.5 %
+    assert res.B[3, 0] == pytest.approx(kr / J, rel=0.03)        # measured -1.5 %
     p, se = res.parameters, res.stderr
-    # the issue asks 15 %; 5 % here, measured +0.5 % and +0.6 %
+    # the issue asks 15 %; 5 % here, measured +0.3 % and +0.3 %
     assert p["coulomb_positive_N_m"] == pytest.approx(f.coulomb_positive_N_m, rel=0.05)
     assert p["coulomb_negative_N_m"] == pytest.approx(f.coulomb_negative_N_m, rel=0.05)
     for k in ("coulomb_positive_N_m", "coulomb_negative_N_m", "damping_N_m_s_per_rad", "J_bm_kg_m2"):
         assert 0 < se[k] < 0.1 * p[k], k
     # A[3,3] carries the viscous part: the damping parameter is the viscous friction, not the 4-state b
     assert p["damping_N_m_s_per_rad"] == pytest.approx(f.viscous_N_m_s_per_rad, rel=0.1)
-    assert res.parameters["rolling_factor"] == pytest.approx(spec.rolling_factor, rel=0.01)   # measured -0.1 %
-    # the ball's rolling resistance on the wires (the twin's tendon frictionloss), from a start 3x off
+    assert res.parameters["rolling_factor"] == pytest.approx(spec.rolling_factor, rel=0.01)   # measured +0.2 %
+    # the ball's rolling resistance on the wires (the twin's tendon frictionloss), from a start 3x off (measured -13 %)
     crr = spec.ball.rolling_resistance_coefficient
     assert p["rolling_resistance_coefficient"] == pytest.approx(crr, rel=0.25), p["rolling_resistance_coefficient"]
     assert se["rolling_resistance_coefficient"] > 0
@@ -81,7 +85,7 @@ def test_grey_box_with_friction_on_a_friction_twin_log(runs):
     T = runs["val_truth_noiseless"]
     truth = {"x": fit_percent(V["x"], T["x"]), "theta": fit_percent(V["theta"], T["theta"])}
     assert truth["x"] < 90 and truth["theta"] < 90, truth
-    # the identified model reaches it: measured 74.8 % / 68.2 % against 72.9 % / 72.2 %
+    # the identified model reaches it: measured 72.8 % / 68.3 % against 72.9 % / 72.2 %
     assert fit["x"] > truth["x"] - 3 and fit["theta"] > truth["theta"] - 6, (fit, truth)
     lin, _, _ = validate(res.A, res.B, V["t"], V["u"], V["x"], V["theta"], V["e"], controller=runs["ctrl"](),
                          chain=runs["chain"])
@@ -100,6 +104,9 @@ def test_friction_needs_the_grey_box_and_names_its_parameters(runs):
 
 
 def test_cli_json_names_the_coulomb_levels_and_write_spec_writes_motor_friction(runs, tmp_path, capsys):
+    """The CLI's own part, on the first 3 s of the log (the fit's numbers are the test above's): its options reach
+    identify (the same parameters, errors and closed-loop fit as identify with them), the JSON names the Coulomb
+    levels, and --write-spec writes the motor_friction fields."""
     import json
     import tomllib
 
@@ -107,14 +114,23 @@ def test_cli_json_names_the_coulomb_levels_and_write_spec_writes_motor_friction(
     from ballbeam.tools.cli import main
 
     log = tmp_path / "run.csv"
-    D = runs["fit"]
-    write_log(log, {k: D[k] for k in ("t", "u", "x", "theta", "e", "reference")}, {"source": "test"})
+    n = 3000
+    D = {k: runs["fit"][k][:n] for k in ("t", "u", "x", "theta", "e", "reference")}
+    write_log(log, D, {"source": "test"})
     m = runs["spec"].motor
     kr = m.torque_constant_N_m_per_A / m.resistance_ohm
     ov = tmp_path / "ov" / "spec.toml"
     assert main(["identify", str(log), "--friction", "--chain", "spec", "--controller", "5.3.1", "--deadzone-comp",
                  "on", "--fix", f"K_over_R_N_m_per_V={kr}", "--json", "--write-spec", "--out", str(ov.parent)]) == 0
     out = json.loads(capsys.readouterr().out)
+    # --friction, --chain spec, --controller 5.3.1 with --deadzone-comp on and --fix, as identify takes them
+    ref = identify(D["t"], D["u"], D["x"], D["theta"], D["e"], method="grey", spec=runs["spec"],
+                   controller=runs["ctrl"](), reference=D["reference"], chain=runs["chain"], friction=True,
+                   fixed={"K_over_R_N_m_per_V": kr})
+    assert out["fit_kind"] == ref.fit_kind
+    assert out["parameters"] == pytest.approx(ref.parameters, rel=1e-9)
+    assert out["stderr"] == pytest.approx(ref.stderr, rel=1e-9)
+    assert out["fit_percent"] == pytest.approx(ref.fit_percent, rel=1e-9)
     for k in ("coulomb_positive_N_m", "coulomb_negative_N_m"):
         assert k in out["parameters"] and out["stderr"][k] > 0, k
     mf = tomllib.loads(ov.read_text())

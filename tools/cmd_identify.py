@@ -145,7 +145,7 @@ def _coherence_plot(path, curves, name, dt_s) -> bool:
     ax.set_title(f"coherence (Hann {2 * (len(f) - 1)}, 75 % overlap, no detrending)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.09, right=0.98, bottom=0.12, top=0.92)     # fixed margins: tight_layout took 40 % of the plot
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return True
