@@ -158,7 +158,8 @@ def test_cli_json_names_the_coulomb_levels_and_write_spec_writes_motor_friction(
 # from a spec that differs from the fit's start in every fitted parameter (J_bm +15 %, viscous friction 0.92 ->
 # 0.75 N m s/rad, Coulomb levels 1.43/1.32 -> 1.20/1.55 N m, contact depth 5 -> 5.5 mm, rolling resistance
 # 0.001 -> 0.002), under the thesis' state feedback on its true state, u = -K x + e (Sec. 5.3.1's Simulink
-# loop), e 12 Hz band-limited noise at 2 V rms, 10 s at 1 kHz; 1 mm white noise on x and the encoder's
+# loop), e 12 Hz band-limited noise at 2 V rms, 5 s at 1 kHz (the figures below within 0.3 points and 0.2 % of a 10 s
+# log's); 1 mm white noise on x and the encoder's
 # quantisation on theta, u logged as the motor got it. K/R is the datasheet's on the rig and held there in the
 # fit (a known constant, as Ke, M and g: J_bm then follows from B[3]).
 RIG_CHANGES = {"motor_friction.viscous_N_m_s_per_rad": 0.75, "motor_friction.coulomb_positive_N_m": 1.20,
@@ -181,7 +182,7 @@ def state_feedback_log():
     m = start.motor
     rig = start.with_values({**RIG_CHANGES, "beam.inertia_kg_m2": start.inertia_total_kg_m2 * 1.15 - m.inertia_kg_m2})
     K = preset(start, "5.3.1").K_standard.ravel()
-    e = bandlimited_noise(10.0, DT, cutoff_Hz=12.0, order=8, rms_V=2.0, seed=1)
+    e = bandlimited_noise(5.0, DT, cutoff_Hz=12.0, order=8, rms_V=2.0, seed=1)
     run = simulate_plant(MujocoPlant(rig, DT), e, DT, K, seed=7)
     return start, rig, K, run
 
@@ -197,16 +198,16 @@ def test_friction_fit_is_the_grey_box_with_friction_and_meets_the_criterion(stat
     res = identify(run["t"], run["u"], run["x"], run["theta"], run["e"], method="grey", feedback=K, spec=start,
                    friction=True, fixed={"K_over_R_N_m_per_V": kr})
     assert res.fit_kind == "closed-loop simulation of the grey box with friction"
-    # measured 96.1 % / 99.1 %; the linear (A, B) by the same simulation 29 % / -134 %
+    # measured 95.8 % / 98.8 %; the linear (A, B) by the same simulation 25 % / -97 %
     assert res.fit_percent["x"] >= 90 and res.fit_percent["theta"] >= 90, res.fit_percent
     lin = res.details["fit_linear_percent"]
     assert lin["x"] < res.fit_percent["x"] - 20 and lin["theta"] < res.fit_percent["theta"] - 20, lin
     J = rig.inertia_total_kg_m2
     a33 = -(f.viscous_N_m_s_per_rad + kr * m.back_emf_V_s_per_rad) / J
-    assert res.A[3, 3] == pytest.approx(a33, rel=0.03)            # measured +1.3 %
+    assert res.A[3, 3] == pytest.approx(a33, rel=0.03)            # measured +1.2 %
     assert res.B[3, 0] == pytest.approx(kr / J, rel=0.03)          # measured +1.0 %
-    assert res.parameters["coulomb_positive_N_m"] == pytest.approx(f.coulomb_positive_N_m, rel=0.15)   # -0.6 %
-    assert res.parameters["coulomb_negative_N_m"] == pytest.approx(f.coulomb_negative_N_m, rel=0.15)   # -0.4 %
+    assert res.parameters["coulomb_positive_N_m"] == pytest.approx(f.coulomb_positive_N_m, rel=0.15)   # -0.5 %
+    assert res.parameters["coulomb_negative_N_m"] == pytest.approx(f.coulomb_negative_N_m, rel=0.15)   # -0.5 %
     assert res.warnings == []
     # the same log identified without friction: the linear grey box's own fit, and it is flagged
     lin_res = identify(run["t"], run["u"], run["x"], run["theta"], run["e"], method="grey", feedback=K, spec=start,
