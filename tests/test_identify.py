@@ -45,7 +45,8 @@ def nominal():
     spec = load_spec()
     plant = Plant.from_spec(spec)
     K = preset(spec, "5.3.1").K_standard.ravel()
-    fit_run = simulate(plant, _excitation(1), DT, K=K, seed=11)
+    # 10 s to fit (every error below measured within 0.2 %, as over 20 s), 20 s to validate on
+    fit_run = simulate(plant, _excitation(1, 10.0), DT, K=K, seed=11)
     val_run = simulate(plant, _excitation(2), DT, K=K, seed=12)
     return spec, plant, K, fit_run, val_run
 
@@ -54,9 +55,23 @@ def _id(run, method, K, spec, **kw):
     return identify(run["t"], run["u"], run["x"], run["theta"], run["e"], method=method, feedback=K, spec=spec, **kw)
 
 
-def test_grey_box_recovers_closed_loop_plant(nominal):
+@pytest.fixture(scope="module")
+def nominal_id(nominal):
+    """``nominal_id(method)``: the identification of the nominal fit run by that method, computed once for the
+    module's tests (which must not change it)."""
+    spec, _, K, run, _ = nominal
+    done = {}
+
+    def get(method):
+        if method not in done:
+            done[method] = _id(run, method, K, spec)
+        return done[method]
+    return get
+
+
+def test_grey_box_recovers_closed_loop_plant(nominal, nominal_id):
     spec, plant, K, run, val = nominal
-    res = _id(run, "grey", K, spec)
+    res = nominal_id("grey")
     err = _errors(res, plant)
     assert abs(err["A12"]) < 0.02 and abs(err["A33"]) < 0.02 and abs(err["B3"]) < 0.02, err
     assert abs(err["A30"]) < 0.10, err
@@ -74,9 +89,9 @@ def test_grey_box_recovers_closed_loop_plant(nominal):
 
 
 @pytest.mark.parametrize("method", ["structured", "black"])
-def test_structured_and_black_box_on_the_same_data(nominal, method):
+def test_structured_and_black_box_on_the_same_data(nominal, nominal_id, method):
     spec, plant, K, run, val = nominal
-    res = _id(run, method, K, spec)
+    res = nominal_id(method)
     err = _errors(res, plant)
     assert abs(err["A12"]) < 0.03 and abs(err["A33"]) < 0.03 and abs(err["B3"]) < 0.03, err
     assert abs(err["A30"]) < 0.15, err
@@ -100,7 +115,8 @@ def test_grey_box_identifies_a_perturbed_rig():
     })
     plant = Plant.from_spec(rig)
     K = preset(nominal_spec, "5.3.1").K_standard.ravel()
-    run = simulate(plant, _excitation(3), DT, K=K, seed=13)
+    # 10 s: the errors below measured within 0.4 % (0.1 % over 20 s)
+    run = simulate(plant, _excitation(3, 10.0), DT, K=K, seed=13)
     res = _id(run, "grey", K, nominal_spec)
     err = _errors(res, plant)
     assert abs(err["A12"]) < 0.02 and abs(err["A33"]) < 0.02 and abs(err["B3"]) < 0.02, err
@@ -120,7 +136,8 @@ def test_grey_box_identifies_a_perturbed_rig():
 
 
 def test_grey_box_with_unmeasured_input_noise(nominal):
-    """The logged u is the controller's command; the 0.1 V input noise is process noise."""
+    """The logged u is the controller's command; the 0.1 V input noise is process noise. 20 s: over 10 s the
+    unmeasured noise's torque moves A[3,0] by 20 % (0.8 % over 20 s)."""
     spec, plant, K, _, _ = nominal
     run = simulate(plant, _excitation(1), DT, K=K, seed=11, u_logged="command")
     res = _id(run, "grey", K, spec)
@@ -138,7 +155,7 @@ def test_reduced_order_observer_loop(nominal):
     spec, plant, _, _, _ = nominal
     d = preset(spec, "5.5.1")
     ctrl = make_controller(d, DT, 24.0)
-    e = bandlimited_noise(20.0, DT, cutoff_Hz=50.0, order=8, rms_V=1.0, seed=5)  # Sec. 5.5.1: 50 Hz
+    e = bandlimited_noise(10.0, DT, cutoff_Hz=50.0, order=8, rms_V=1.0, seed=5)  # Sec. 5.5.1: 50 Hz; 10 s
     run = simulate(plant, e, DT, controller=ctrl, seed=15)
     res = identify(run["t"], run["u"], run["x"], run["theta"], run["e"], method="grey", spec=spec,
                    controller=make_controller(d, DT, 24.0))
@@ -151,7 +168,7 @@ def test_reduced_order_observer_loop(nominal):
     ref, _, _ = validate(A, B, run["t"], run["u"], run["x"], run["theta"], run["e"],
                          controller=make_controller(d, DT, 24.0))
     assert res.fit_percent["x"] > ref["x"] - 2 and res.fit_percent["theta"] > ref["theta"] - 2, (res.fit_percent, ref)
-    assert res.fit_percent["theta"] > 80, res.fit_percent
+    assert res.fit_percent["theta"] > 80, res.fit_percent       # measured 86 % (10 s; 88 % over 20 s)
 
 
 def test_open_loop_twin_run():
@@ -275,9 +292,14 @@ def test_prepare_data_checks_feedback_and_lengths():
 
 # ---- the CLI and the loop back to the twin ---------------------------------------------------
 def test_cli_json_out_and_write_spec(nominal, tmp_path, capsys):
+    """The CLI's own part, on the fit run's first 5 s (the fit's numbers are the API tests'): --method and
+    --feedback reach identify (the same result as identify with them), --json, --out's result.json and coherence
+    plot, --write-spec's overlay, and the human-readable output."""
     spec, plant, K, run, _ = nominal
+    n = 5000
+    short = {k: run[k][:n] for k in ("t", "u", "x", "theta", "e")}
     log = tmp_path / "run.csv"
-    write_log(log, {k: run[k] for k in ("t", "u", "x", "theta", "e")}, meta={"source": "tests/_idsim"})
+    write_log(log, short, meta={"source": "tests/_idsim"})
     out = tmp_path / "out"
     overlay = out / "spec.toml"
     kstr = ",".join(f"{v:.10g}" for v in K)
@@ -290,7 +312,11 @@ def test_cli_json_out_and_write_spec(nominal, tmp_path, capsys):
     A = np.array(obj["A"])
     B = np.array(obj["B"])
     assert A.shape == (4, 4) and B.shape == (4, 1)
-    assert obj["fit_percent"]["x"] > 90 and obj["fit_percent"]["theta"] > 90
+    ref = _id(short, "grey", [float(v) for v in kstr.split(",")], spec)
+    np.testing.assert_allclose(A, ref.A, rtol=1e-9)
+    np.testing.assert_allclose(B, ref.B, rtol=1e-9)
+    assert obj["fit_kind"] == ref.fit_kind == "closed-loop simulation"
+    assert obj["fit_percent"] == pytest.approx(ref.fit_percent, rel=1e-9)
     assert (out / "coherence.png").stat().st_size > 1000
     assert json.loads((out / "result.json").read_text())["method"] == "grey"
     # the overlay loads and its linear model is the identified one
@@ -306,9 +332,8 @@ def test_cli_json_out_and_write_spec(nominal, tmp_path, capsys):
     assert "fit (closed-loop simulation)" in text and "+-" in text
 
 
-def test_overlay_text_round_trip_for_structured(nominal):
-    spec, plant, K, run, _ = nominal
-    res = _id(run, "structured", K, spec)
+def test_overlay_text_round_trip_for_structured(nominal_id, spec):
+    res = nominal_id("structured")
     s2 = load_spec_from_text(overlay_text(res, spec, log_name="x.csv"))
     A2, B2, _, _ = matrices(s2, PHYSICAL)
     assert A2[1, 2] == pytest.approx(res.A[1, 2], rel=1e-9)
@@ -372,8 +397,9 @@ def twin():
             "chain": LoopChain.from_spec(spec)}
 
 
-def _twin_id(tw, method, **kw):
-    D = tw["fit"].data
+def _twin_id(tw, method, n=None, **kw):
+    """The fit run's identification (its first ``n`` samples where given) with the run's controller and chain."""
+    D = {k: v[:n] for k, v in tw["fit"].data.items()}
     return identify(D["t"], D["u"], D["x"], D["theta"], D["e"], method=method, spec=tw["spec"],
                     controller=tw["ctrl"](), chain=tw["chain"], **kw)
 
@@ -452,12 +478,15 @@ def test_structured_and_black_box_on_mujoco_twin(twin, method):
 
 
 def test_cli_on_a_twin_log(twin, tmp_path, capsys):
-    """The twin's run log through the CLI, the controller named: the chain comes from the log's meta."""
-    log = twin["fit"].write_log(tmp_path / "twin.csv")
+    """The twin's run log through the CLI, the controller named: the chain comes from the log's meta. On the log's
+    first 5 s (the fit's numbers are the tests above'): the result is identify's with the controller and the chain."""
+    n = 5000
+    log = write_log(tmp_path / "twin.csv", {k: v[:n] for k, v in twin["fit"].data.items()}, twin["fit"].meta)
     assert main(["identify", str(log), "--controller", "5.3.1", "--json"]) == 0
     obj = json.loads(capsys.readouterr().out)
     assert obj["fit_kind"] == "closed-loop simulation with the controller and the signal chain"
     assert obj["chain"]["sensor_filter_Hz"] == twin["spec"].electronics.sensor_filter_cutoff_Hz
-    res = _twin_id(twin, "grey")
+    res = _twin_id(twin, "grey", n)
     assert obj["A"][1][2] == pytest.approx(res.A[1, 2], rel=1e-6)
     assert obj["parameters"]["coupling_length_m"] == pytest.approx(res.parameters["coupling_length_m"], rel=1e-6)
+    assert obj["fit_percent"] == pytest.approx(res.fit_percent, rel=1e-6)
