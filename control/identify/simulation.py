@@ -132,10 +132,13 @@ class _ZohPlant:
         return self.s[0], self.s[2]
 
     def step(self, motor_V: float, push_N: float = 0.0) -> tuple[float, float]:
-        s, Ad, Bd = self.s, self.Ad, self.Bd
-        self.s = s = [Ad[i][0] * s[0] + Ad[i][1] * s[1] + Ad[i][2] * s[2] + Ad[i][3] * s[3] + Bd[i] * motor_V
-                      for i in range(4)]
-        return s[0], s[2]
+        s0, s1, s2, s3 = self.s
+        (a0, a1, a2, a3), Bd = self.Ad, self.Bd      # unrolled: this is the closed-loop fit's inner loop
+        x = a0[0] * s0 + a0[1] * s1 + a0[2] * s2 + a0[3] * s3 + Bd[0] * motor_V
+        th = a2[0] * s0 + a2[1] * s1 + a2[2] * s2 + a2[3] * s3 + Bd[2] * motor_V
+        self.s = [x, a1[0] * s0 + a1[1] * s1 + a1[2] * s2 + a1[3] * s3 + Bd[1] * motor_V,
+                  th, a3[0] * s0 + a3[1] * s1 + a3[2] * s2 + a3[3] * s3 + Bd[3] * motor_V]
+        return x, th
 
 
 def _simulate_with_controller(A, B, controller, e, dt_s, reference=None, x0=None, chain: LoopChain | None = None,
