@@ -36,6 +36,13 @@ def ball_log():
     return simulate_ball(K_TRUE, 480.0, c=C_TRUE, alpha0=A0_TRUE, seed=1)
 
 
+@pytest.fixture(scope="module")
+def clean_fit(ball_log):
+    """identify_ball with its defaults on the log's first 600 samples (60 s), computed once for the module."""
+    d = ball_log
+    return identify_ball(d["t"][:600], d["x"][:600], d["alpha"][:600])
+
+
 # ---- closed forms ---------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("k,c,p,dt", [(5.0, 0.5, 0.0, 0.1), (4.0, 0.0, 0.0, 0.02), (4.0, -2.0, 0.0, 0.1),
                                       (5.0, 30.0, 0.0, 0.1), (3.0, 0.7, 2.0, 0.1)])
@@ -110,10 +117,8 @@ def test_ball_gain_and_a_credible_standard_error_on_a_closed_loop_log(ball_log):
     assert np.all(np.abs(ks - K_TRUE) < 4 * ses + 0.04 * K_TRUE), (ks, ses)
 
 
-def test_clean_log_gives_no_warning_and_held_out_predictions(ball_log):
-    d = ball_log
-    n = 600
-    r = identify_ball(d["t"][:n], d["x"][:n], d["alpha"][:n])
+def test_clean_log_gives_no_warning_and_held_out_predictions(clean_fit):
+    r = clean_fit
     assert r.warnings == [], r.warnings
     assert r.n_estimation == 300 and r.n_validation == 300
     assert r.prediction_fit_pct["10"] > 80 and r.prediction_fit_pct["10"] > r.baseline_fit_pct["10"] + 20
@@ -135,7 +140,8 @@ def test_shuffled_output_is_never_a_clean_answer(ball_log):
 def test_the_twin_rolling_factor_from_a_lab_like_log(tmp_path):
     """The MuJoCo twin under the 4.4.2 controller tracking a 0.1 m square wave (its 1 mm sensor noise, 14-bit
     converter and encoder), its log resampled by import-log to a 10 Hz logger's 0.1 s: the twin's rolling
-    factor (the spec's, 1 + 2/5 (Rb/a1)^2) within 3 % (measured -0.2 %)."""
+    factor (the spec's, 1 + 2/5 (Rb/a1)^2) within 3 % (measured -0.1 %). 32 s, four periods: over 24 s the
+    predictor's errors are not white (a warning)."""
     from ballbeam.control.presets import preset
     from ballbeam.control.runtime import make_controller
     from ballbeam.twin.scenario import Reference, Scenario
@@ -143,9 +149,10 @@ def test_the_twin_rolling_factor_from_a_lab_like_log(tmp_path):
 
     spec = load_spec()
     run = simulate(spec, make_controller(preset(spec, "4.4.2"), 1e-3, spec.motor_voltage_limit_V),
-                   Scenario(duration_s=40.0, reference=Reference(kind="square", amplitude=0.1, period_s=8.0)),
+                   Scenario(duration_s=32.0, reference=Reference(kind="square", amplitude=0.1, period_s=8.0)),
                    plant="twin", seed=5)
-    log = run.write_log(tmp_path / "twin.csv")
+    # what a lab's logger has: time, position and angle
+    log = write_log(tmp_path / "twin.csv", {k: run.data[k] for k in ("t", "x", "theta")}, run.meta, required=("t", "x"))
     assert main(["import-log", str(log), "--out", str(tmp_path / "lab"), "--resample-dt", "0.1"]) == 0
     meta, data = read_log(tmp_path / "lab" / "run.csv", require=("t", "x", "theta"))
     assert meta["source"] == "imported" and meta["dt_s"] == 0.1
@@ -170,31 +177,37 @@ def test_bad_ball_input_is_refused():
 
 
 # ---- the CLI ----------------------------------------------------------------------------------------------------
-def test_cli_ball_json_and_the_spec_overlay(ball_log, tmp_path, capsys):
+def test_cli_ball_json_and_the_spec_overlay(ball_log, clean_fit, tmp_path, capsys):
     d = ball_log
     n = 600
     log = tmp_path / "lab.csv"
     write_log(log, {"t": d["t"][:n], "x": d["x"][:n], "beam_angle": d["alpha"][:n]},
               {"source": "imported", "chain": None, "chain_applies": False}, required=("t", "x"))
-    assert main(["identify", str(log), "--method", "ball", "--json"]) == 0
-    out = json.loads(capsys.readouterr().out)
-    for key in ("ball_gain_m_s2_per_rad", "ball_gain_stderr_m_s2_per_rad", "rolling_factor", "angle_offset_rad",
-                "delay_s", "prediction_fit_pct", "warnings"):
-        assert key in out, key
-    assert set(out["prediction_fit_pct"]) == {"1", "10", "20"} and out["warnings"] == []
-    assert out["n_samples"] == n and out["rate_Hz"] == pytest.approx(10.0) and out["duration_s"] == pytest.approx(59.9)
     # an imported log's rig is not the thesis rig: no overlay on the default spec
     ov = tmp_path / "rig" / "spec.toml"
     assert main(["identify", str(log), "--method", "ball", "--write-spec", "--out", str(ov.parent)]) == 2
     assert "--spec" in capsys.readouterr().err and not ov.exists()
     assert main(["identify", str(log), "--method", "ball", "--spec", "thesis", "--write-spec", "--out", str(ov.parent),
                  "--json"]) == 0
-    rf = json.loads(capsys.readouterr().out)["rolling_factor"]
-    assert load_spec(ov).rolling_factor == pytest.approx(rf, rel=1e-12)
-    # the human-readable output names the log's length and the held-out fit
-    assert main(["identify", str(log), "--method", "ball"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("ball_gain_m_s2_per_rad", "ball_gain_stderr_m_s2_per_rad", "rolling_factor", "angle_offset_rad",
+                "delay_s", "prediction_fit_pct", "warnings"):
+        assert key in out, key
+    assert set(out["prediction_fit_pct"]) == {"1", "10", "20"} and out["warnings"] == []
+    assert out["n_samples"] == n and out["rate_Hz"] == pytest.approx(10.0) and out["duration_s"] == pytest.approx(59.9)
+    # the fit is identify_ball's with its defaults (the thesis spec's g is its default's)
+    r = clean_fit
+    assert out["ball_gain_m_s2_per_rad"] == pytest.approx(r.ball_gain, rel=1e-9)
+    assert out["ball_gain_stderr_m_s2_per_rad"] == pytest.approx(r.stderr["ball_gain_m_s2_per_rad"], rel=1e-9)
+    assert out["prediction_fit_pct"] == pytest.approx(r.prediction_fit_pct, rel=1e-9)
+    assert load_spec(ov).rolling_factor == pytest.approx(out["rolling_factor"], rel=1e-12)
+    # the human-readable output names the log's length and the held-out fit (on the log's first 300 samples)
+    short = tmp_path / "short.csv"
+    write_log(short, {"t": d["t"][:300], "x": d["x"][:300], "beam_angle": d["alpha"][:300]},
+              {"source": "imported", "chain": None, "chain_applies": False}, required=("t", "x"))
+    assert main(["identify", str(short), "--method", "ball"]) == 0
     text = capsys.readouterr().out
-    assert "600 samples at 10 Hz, 59.900 s of log" in text and "10-step" in text
+    assert "300 samples at 10 Hz, 29.900 s of log" in text and "10-step" in text
 
 
 def test_cli_ball_refuses_what_it_does_not_use(ball_log, tmp_path, capsys):
