@@ -18,9 +18,10 @@ def bb01():
 
 @pytest.fixture(scope="module")
 def excited_log(tmp_path_factory):
-    """40 s of the lever-arm LQR holding the ball at the centre with 1 V rms noise added to its output."""
+    """30 s of the lever-arm LQR holding the ball at the centre with 1 V rms noise added to its output (over 20 s
+    the ball's gain A[1,2] comes out 2.3 % off, 0.4 % over 30 s and 0.2 % over 40 s)."""
     out = tmp_path_factory.mktemp("bbid")
-    assert main(["simulate", "--spec", "bb01", "--reference", "0", "--duration", "40", "--excitation",
+    assert main(["simulate", "--spec", "bb01", "--reference", "0", "--duration", "30", "--excitation",
                  "noise:rms=1,cutoff=10", "--no-noise", "--out", str(out)]) == 0
     return out / "run.csv"
 
@@ -34,7 +35,7 @@ def test_identify_structured_recovers_the_lever_model(bb01, excited_log, capsys)
     A, B = np.array(res["A"]), np.array(res["B"]).ravel()
     assert res["method"] == "structured"                   # the lever layout's default
     # the entries the run excites best: the ball's gain per servo radian, the servo's damping and volts
-    # (measured: 0.8 %, 1.1 %, 0.15 % off the analytic model, whose MuJoCo twin made the log)
+    # (measured: 0.4 %, 1.0 %, 0.14 % off the analytic model, whose MuJoCo twin made the log)
     assert A[1, 2] == pytest.approx(ref.A[1, 2], rel=0.02)
     assert A[3, 3] == pytest.approx(ref.A[3, 3], rel=0.02)
     assert B[3] == pytest.approx(ref.B[3, 0], rel=0.01)
