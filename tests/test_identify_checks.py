@@ -42,32 +42,43 @@ def test_grey_box_on_a_forced_lab_log_is_flagged(forced):
     assert "too slow for the beam's dynamics" in w, r.warnings
 
 
-@pytest.mark.parametrize("method", ["structured", "black"])
-def test_structured_and_black_box_on_it_give_no_traceback(forced, method):
+@pytest.fixture(scope="module")
+def forced_log(forced, tmp_path_factory):
+    """The forced log as a CSV, as a user without a voltage column would write it."""
     t, u, x, th = forced
-    try:
-        r = identify(t, u, x, th, method=method)
-    except IdentificationError as exc:      # a numerical failure is one line
-        assert "\n" not in str(exc)
-        return
-    assert r.warnings and any("diverges" in w or "under 50 %" in w for w in r.warnings), r.warnings
-
-
-def test_the_cli_on_it_exits_with_warnings_or_one_line(forced, tmp_path, capsys):
-    t, u, x, th = forced
-    log = tmp_path / "forced.csv"
+    log = tmp_path_factory.mktemp("forced") / "forced.csv"
     write_log(log, {"t": t, "u": u, "x": x, "theta": th}, {"source": "forced"})
-    for method in ("grey", "structured", "black"):
-        rc = main(["identify", str(log), "--method", method, "--json"])
-        cap = capsys.readouterr()
-        assert rc in (0, 2), method
-        if rc == 0:
-            out = json.loads(cap.out)
-            assert out["warnings"] and all(f"warning: {w}" in cap.err for w in out["warnings"])
-            assert out["n_samples"] == 600 and out["duration_s"] == pytest.approx(11.98, abs=1e-6)
-        else:
-            assert cap.err.count("\n") == 1
-    assert main(["identify", str(log)]) == 0
+    return log
+
+
+@pytest.mark.parametrize("method", ["structured", "black"])
+def test_structured_and_black_box_on_it_give_no_traceback(forced_log, method, capsys):
+    """identify through the CLI: a numerical failure is one line and exit 2 (never exit 1, the CLI's last resort
+    for an exception it did not expect), else a result whose warnings say that the model does not reproduce the
+    log, each also on stderr."""
+    rc = main(["identify", str(forced_log), "--method", method, "--json"])
+    cap = capsys.readouterr()
+    assert rc in (0, 2), cap.err
+    if rc == 2:
+        assert cap.err.count("\n") == 1 and cap.err.startswith("ballbeam identify: error: "), cap.err
+        return
+    out = json.loads(cap.out)
+    w = out["warnings"]
+    assert w and any("diverges" in m or "under 50 %" in m for m in w), w
+    assert all(f"warning: {m}" in cap.err for m in w)
+    assert out["method"] == method and out["n_samples"] == 600 and out["duration_s"] == pytest.approx(11.98, abs=1e-6)
+
+
+def test_the_cli_on_it_exits_with_warnings(forced_log, capsys):
+    """The grey box's warnings (test_grey_box_on_a_forced_lab_log_is_flagged) in the CLI's JSON and on stderr, and
+    its human-readable output says not to trust the result (the other methods: the test above)."""
+    assert main(["identify", str(forced_log), "--method", "grey", "--json"]) == 0
+    cap = capsys.readouterr()
+    out = json.loads(cap.out)
+    assert any("rolling factor" in m for m in out["warnings"]), out["warnings"]
+    assert all(f"warning: {m}" in cap.err for m in out["warnings"])
+    assert out["n_samples"] == 600 and out["duration_s"] == pytest.approx(11.98, abs=1e-6)
+    assert main(["identify", str(forced_log)]) == 0
     cap = capsys.readouterr()
     assert "600 samples at 50 Hz, 11.980 s of log" in cap.out and "do not trust" in cap.out
 
