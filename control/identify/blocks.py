@@ -257,15 +257,15 @@ class _BlockProblem:
         else:
             y = self.y - self.feedthrough(p[: self.n_dyn]) * (self.y_other if self.y_feed is None else self.y_feed)
         r = lf(tf.den_d, c, y) - lf(tf.num_u, c, self.u) - lf(tf.num_o, c, self.y_other)
-        h = self._impulse(c)
-        basis = np.column_stack([h, np.r_[0.0, h[:-1]], lf(tf.num_1, c, self._ones)])   # lfilter of a delayed impulse
+        basis = self._free_basis(c, tf.num_1)
         s = self.skip
-        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(basis))) or np.abs(basis).max() > 1e150:
+        if not (np.isfinite(r).all() and np.abs(basis).max() <= 1e150):     # (NaN fails the comparison)
             # a trial step far outside the stable region: a large, finite cost the solver rejects
             bad = np.full(len(r) - s, 1e6)
             return (bad, tf, np.zeros(3)) if return_parts else bad
-        coef = _lsq_small(basis[s:], r[s:], checked=True)
-        res = (r - basis @ coef)[s:]
+        res = r[s:]
+        coef = _lsq_rows(basis[:, s:], res)
+        res = res - coef @ basis[:, s:]
         if return_parts:
             return res, tf, coef
         return res / self.scale
@@ -286,23 +286,37 @@ class _BlockProblem:
         lf = signal.lfilter
         d = tf.den_d
         forced = lf(tf.num_u, d, self.u) + lf(tf.num_o, d, self.y_other)
-        h = self._impulse(d)
-        basis = np.column_stack([h, np.r_[0.0, h[:-1]], lf(tf.num_1, d, self._ones)])
-        if not (np.all(np.isfinite(forced)) and np.all(np.isfinite(basis))) or np.abs(basis).max() > 1e150:
+        basis = self._free_basis(d, tf.num_1)
+        if not (np.isfinite(forced).all() and np.abs(basis).max() <= 1e150):
             return np.full(len(self.y), np.nan)     # the block's free run diverges: no fit to report
-        coef = _lsq_small(basis, self.y - forced)
-        return forced + basis @ coef
+        coef = _lsq_rows(basis, self.y - forced)
+        return forced + coef @ basis
+
+    def _free_basis(self, c: np.ndarray, num_1: np.ndarray) -> np.ndarray:
+        """(3, N): the block's free response to its two initial conditions (the impulse response of ``1/c``, and
+        delayed by a sample) and to a constant disturbance on its rate equation (``num_1/c`` of a step)."""
+        h = self._impulse(c)
+        basis = np.empty((3, len(h)))
+        basis[0] = h
+        basis[1, 0] = 0.0
+        basis[1, 1:] = h[:-1]           # lfilter of a delayed impulse is the impulse response delayed
+        basis[2] = signal.lfilter(num_1, c, self._ones)
+        return basis
 
 
-def _lsq_small(G: np.ndarray, r: np.ndarray, checked: bool = False) -> np.ndarray:
-    """Least squares for a few columns, by column-scaled normal equations (fast, adequate); ``checked``: the
-    caller has made sure G and r are finite."""
-    if not checked and not (np.all(np.isfinite(G)) and np.all(np.isfinite(r))):
+def _lsq_rows(G: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Least squares ``min |r - coef @ G|`` for a few rows ``G`` (k, N), by the normal equations scaled to a unit
+    diagonal; the Gram matrix by dot products of the rows (one pass each: BLAS's syrk of a (k, N) took 5x longer)."""
+    if not (np.isfinite(G).all() and np.isfinite(r).all()):
         raise np.linalg.LinAlgError("least squares on non-finite values")
-    sc = np.sqrt(np.einsum("ij,ij->j", G, G))
+    k = len(G)
+    gram = np.empty((k, k))
+    for i in range(k):
+        for j in range(i, k):
+            gram[i, j] = gram[j, i] = G[i] @ G[j]
+    sc = np.sqrt(np.diag(gram))
     sc[sc == 0] = 1.0
-    Gs = G / sc
-    coef = np.linalg.lstsq(Gs.T @ Gs, Gs.T @ r, rcond=1e-12)[0]
+    coef = np.linalg.lstsq(gram / np.outer(sc, sc), (G @ r) / sc, rcond=1e-12)[0]
     return coef / sc
 
 
