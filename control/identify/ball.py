@@ -404,6 +404,12 @@ def identify_ball(t, x, alpha, *, g: float = 9.81, options: BallOptions = BallOp
     IdentificationError
         For data it cannot use (too few samples, a constant angle) or a numerical failure.
     """
+    return _identify(t, x, alpha, g, options, checks)
+
+
+def _identify(t, x, alpha, g: float, options: BallOptions, checks: bool, baseline: bool = True) -> BallResult:
+    """:func:`identify_ball`; ``baseline`` False: without the no-angle predictor's fit (``baseline_fit_pct`` empty),
+    for the checks' refits of parts of the log, which use their ball gain only."""
     t = np.asarray(t, float).ravel()
     x = np.asarray(x, float).ravel()
     alpha = np.asarray(alpha, float).ravel()
@@ -456,7 +462,7 @@ def identify_ball(t, x, alpha, *, g: float = 9.81, options: BallOptions = BallOp
         z0[il] = _best_ratio(prob, z0, il, dt, lo[il], hi[il])
         best = _fit(prob, z0, lo, hi)
         fits[with_p] = (prob, *best)
-    return _assemble(t, x, alpha, dt, n_est, n_val, fits, g, options, checks)
+    return _assemble(t, x, alpha, dt, n_est, n_val, fits, g, options, checks, baseline)
 
 
 def _horizon_fits(states, Ad, W, x, n_est: int, n_val: int, skip: int, horizons) -> dict[str, float]:
@@ -472,7 +478,7 @@ def _horizon_fits(states, Ad, W, x, n_est: int, n_val: int, skip: int, horizons)
     return out
 
 
-def _assemble(t, x, alpha, dt, n_est, n_val, fits, g, options, checks: bool = True) -> BallResult:
+def _assemble(t, x, alpha, dt, n_est, n_val, fits, g, options, checks: bool = True, baseline: bool = True) -> BallResult:
     out = {}
     for with_p, (prob, sol, s2, cov, cond) in fits.items():
         v = prob.values(sol.x)
@@ -499,7 +505,7 @@ def _assemble(t, x, alpha, dt, n_est, n_val, fits, g, options, checks: bool = Tr
     params["noise_ratio_per_s3"] = math.exp(params.pop("log_noise_ratio"))
     se.pop("log_noise_ratio", None)
     # the baseline: the same predictor with no beam angle (k = 0), its loss, noise ratio and start fitted
-    base = _baseline(t, x, alpha, dt, n_est, n_val, prob.skip, options)
+    base = _baseline(t, x, alpha, dt, n_est, n_val, prob.skip, options) if baseline else {}
     e_est = sel["e"][prob.skip:n_est]
     ac = _autocorr(e_est, 10)
     details = {
@@ -516,7 +522,7 @@ def _assemble(t, x, alpha, dt, n_est, n_val, fits, g, options, checks: bool = Tr
     res = BallResult(params, se, sel["pred"], base, n_est, n_val, dt, details)
     if checks:
         def refit(ts, xs, alphas, opts):
-            return identify_ball(ts, xs, alphas, g=g, options=opts, checks=False)
+            return _identify(ts, xs, alphas, g, opts, checks=False, baseline=False)
         res.warnings.extend(ball_warnings(res, t, x, alpha, g, options, refit))
     return res
 
