@@ -134,11 +134,13 @@ def _gain(Ad, Q, ratio: float):
     """Steady-state one-step predictor gain ``K`` and innovation variance ``S`` (in units of the measurement
     variance) for process noise ``ratio Q``: the filtering Riccati equation solved by the structure-preserving
     doubling algorithm (quadratic convergence; 2 x 2 arithmetic in plain floats, the solver's inner loop)."""
-    (a00, a01), (a10, a11) = Ad
+    (a00, a01), (a10, a11) = np.asarray(Ad, float).tolist()     # plain floats, not numpy scalars (5x slower)
+    (q00, q01), (q10, q11) = np.asarray(Q, float).tolist()
+    ratio = float(ratio)
     # SDA on the dual (control-form) DARE: A0 = Ad', G0 = C' R^-1 C = e0 e0', H0 = ratio Q
     A = [a00, a10, a01, a11]                      # Ad' row-major
     G = [1.0, 0.0, 0.0, 0.0]
-    H = [ratio * Q[0, 0], ratio * Q[0, 1], ratio * Q[1, 0], ratio * Q[1, 1]]
+    H = [ratio * q00, ratio * q01, ratio * q10, ratio * q11]
     for _ in range(60):
         # W = (I + G H)^-1
         m00, m01 = 1.0 + G[0] * H[0] + G[1] * H[2], G[0] * H[1] + G[1] * H[3]

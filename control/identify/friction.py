@@ -88,9 +88,11 @@ class BeamRow:
 
     def __init__(self, p: Mapping[str, float], k: Mapping[str, float], dt: float):
         Ad, Bd = _beam_map(p, k, dt)
-        self.cp, self.cn = p["coulomb_positive_N_m"], p["coulomb_negative_N_m"]
-        self.mg = k["M"] * k["g"]
-        self.kr, self.Ke = p["K_over_R_N_m_per_V"], k["Ke"]
+        # plain floats: a numpy scalar here (the fit's trial parameters are) made the whole loop numpy-scalar
+        # arithmetic, 5x slower
+        self.cp, self.cn = float(p["coulomb_positive_N_m"]), float(p["coulomb_negative_N_m"])
+        self.mg = float(k["M"] * k["g"])
+        self.kr, self.Ke = float(p["K_over_R_N_m_per_V"]), float(k["Ke"])
         self.n = Ad.shape[0]
         self.A = Ad.tolist()
         self.Bu, self.Bx, self.Bt = Bd[:, 0].tolist(), Bd[:, 1].tolist(), Bd[:, 2].tolist()
