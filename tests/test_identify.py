@@ -388,20 +388,24 @@ def twin():
     def ctrl():
         return make_controller(d, DT, spec.motor_voltage_limit_V)
 
-    def run(exc_seed, noise_seed):
-        r = twin_simulate(spec, ctrl(), Scenario(duration_s=20.0, excitation_V=_excitation(exc_seed)), plant="twin",
-                          chain=Chain(friction=False), seed=noise_seed)
+    def run(exc_seed, noise_seed, duration_s):
+        r = twin_simulate(spec, ctrl(), Scenario(duration_s=duration_s, excitation_V=_excitation(exc_seed, duration_s)),
+                          plant="twin", chain=Chain(friction=False), seed=noise_seed)
         assert not r.left_beam
         return r
-    return {"spec": spec, "ctrl": ctrl, "lin": lin, "fit": run(1, 11), "val": run(2, 12),
+    # the validation run 10 s: the fits on it below measured within 0.4 points of a 20 s run's (x 96.4 % against
+    # 96.1 % for the acceptance test's model, the fit ceiling of x 97.5 % against 97.3 %)
+    return {"spec": spec, "ctrl": ctrl, "lin": lin, "fit": run(1, 11, 20.0), "val": run(2, 12, 10.0),
             "chain": LoopChain.from_spec(spec)}
 
 
-def _twin_id(tw, method, n=None, **kw):
-    """The fit run's identification (its first ``n`` samples where given) with the run's controller and chain."""
+def _twin_id(tw, method, n=None, with_fit=False, **kw):
+    """The fit run's identification (its first ``n`` samples where given) with the run's chain. The controller
+    enters only the result's own fit, a closed-loop simulation of the identification data: passed with
+    ``with_fit`` (the other tests check the model by its fit on the validation run, :func:`_twin_val`)."""
     D = {k: v[:n] for k, v in tw["fit"].data.items()}
     return identify(D["t"], D["u"], D["x"], D["theta"], D["e"], method=method, spec=tw["spec"],
-                    controller=tw["ctrl"](), chain=tw["chain"], **kw)
+                    controller=tw["ctrl"]() if with_fit else None, chain=tw["chain"], **kw)
 
 
 def _twin_val(tw, res):
@@ -486,7 +490,7 @@ def test_cli_on_a_twin_log(twin, tmp_path, capsys):
     obj = json.loads(capsys.readouterr().out)
     assert obj["fit_kind"] == "closed-loop simulation with the controller and the signal chain"
     assert obj["chain"]["sensor_filter_Hz"] == twin["spec"].electronics.sensor_filter_cutoff_Hz
-    res = _twin_id(twin, "grey", n)
+    res = _twin_id(twin, "grey", n, with_fit=True)
     assert obj["A"][1][2] == pytest.approx(res.A[1, 2], rel=1e-6)
     assert obj["parameters"]["coupling_length_m"] == pytest.approx(res.parameters["coupling_length_m"], rel=1e-6)
     assert obj["fit_percent"] == pytest.approx(res.fit_percent, rel=1e-6)
