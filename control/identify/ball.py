@@ -276,6 +276,7 @@ class _Problem:
     def __post_init__(self):
         self.inp = _Input(self.t, self.alpha)
         self._gain_cache: dict = {}
+        self._discrete_cache: dict = {}
 
     def _gain_and_basis(self, Ad, Q, lr: float):
         """The predictor's gain and its free-response basis, kept for the next trial point: they depend on the
@@ -295,7 +296,11 @@ class _Problem:
 
     def predictor(self, v):
         k, a0, c, tau, lr, p = (v[n] for n in _NAMES)
-        Ad, G0, G1, Q = _discrete(k, c, p, self.dt)
+        key = (float(k), float(c), float(p))         # the solver's steps in the offset, delay, noise ratio keep it
+        disc = self._discrete_cache.get(key)
+        if disc is None:
+            disc = _keep(self._discrete_cache, key, _discrete(k, c, p, self.dt))
+        Ad, G0, G1, Q = disc
         K, H = self._gain_and_basis(Ad, Q, lr)
         W, u = self.inp.terms(k, c, p, a0, tau, self.dt, hold=(Ad, G0, G1))
         return Ad, W, K, u, H
