@@ -41,7 +41,7 @@ from scipy import optimize
 
 from ballbeam.models.runlog import non_finite
 
-from .blocks import _expm_small
+from .blocks import _expm_small, _keep
 from .checks import ball_warnings
 from .data import IdentificationError, fit_percent
 
@@ -134,11 +134,13 @@ def _gain(Ad, Q, ratio: float):
     """Steady-state one-step predictor gain ``K`` and innovation variance ``S`` (in units of the measurement
     variance) for process noise ``ratio Q``: the filtering Riccati equation solved by the structure-preserving
     doubling algorithm (quadratic convergence; 2 x 2 arithmetic in plain floats, the solver's inner loop)."""
-    (a00, a01), (a10, a11) = Ad
+    (a00, a01), (a10, a11) = np.asarray(Ad, float).tolist()     # plain floats, not numpy scalars (5x slower)
+    (q00, q01), (q10, q11) = np.asarray(Q, float).tolist()
+    ratio = float(ratio)
     # SDA on the dual (control-form) DARE: A0 = Ad', G0 = C' R^-1 C = e0 e0', H0 = ratio Q
     A = [a00, a10, a01, a11]                      # Ad' row-major
     G = [1.0, 0.0, 0.0, 0.0]
-    H = [ratio * Q[0, 0], ratio * Q[0, 1], ratio * Q[1, 0], ratio * Q[1, 1]]
+    H = [ratio * q00, ratio * q01, ratio * q10, ratio * q11]
     for _ in range(60):
         # W = (I + G H)^-1
         m00, m01 = 1.0 + G[0] * H[0] + G[1] * H[2], G[0] * H[1] + G[1] * H[3]
@@ -235,11 +237,12 @@ def _powers_seq(F, v0, N) -> np.ndarray:
     return np.column_stack([lfilter([v0[j], v1[j] - tr * v0[j]], den, imp) for j in range(2)])
 
 
-def _run(Ad, W, K, y):
+def _run(Ad, W, K, y, H=None):
     """The predictor over the samples from a zero start: the one-step predicted states ``s(i|i-1)`` (N, 2), the
     basis ``H`` (N, 2) of the innovations' dependence on the initial state (``e = E - H s0``), and the
     innovations ``E``. ``s(i+1) = F s(i) + W(i) + K y(i)`` with ``F = Ad - K C`` (``W`` the angle's term over
-    interval i, :class:`_Input`) is a linear filter of its input, so it runs as ``lfilter`` calls."""
+    interval i, :class:`_Input`) is a linear filter of its input, so it runs as ``lfilter`` calls. ``H``: the
+    basis where the caller has it (it depends on ``F`` alone)."""
     from scipy.signal import lfilter
     N = len(y)
     F = Ad - np.outer(K, [1.0, 0.0])
@@ -250,9 +253,14 @@ def _run(Ad, W, K, y):
     S = np.column_stack([lfilter([0.0, 1.0, -f11], den, w[:, 0]) + lfilter([0.0, 0.0, f01], den, w[:, 1]),
                          lfilter([0.0, 0.0, f10], den, w[:, 0]) + lfilter([0.0, 1.0, -f00], den, w[:, 1])])
     E = y - S[:, 0]
-    # the first row of F^i: e0' F^i = (F'^i e0)'
-    H = _powers_seq(F.T, [1.0, 0.0], N)
+    if H is None:
+        H = _free_basis(F, N)
     return S, H, E
+
+
+def _free_basis(F, N: int) -> np.ndarray:
+    """The first row of ``F^i``, i = 0..N-1: ``e0' F^i = (F'^i e0)'``."""
+    return _powers_seq(F.T, [1.0, 0.0], N)
 
 
 @dataclass
@@ -267,6 +275,19 @@ class _Problem:
 
     def __post_init__(self):
         self.inp = _Input(self.t, self.alpha)
+        self._gain_cache: dict = {}
+        self._discrete_cache: dict = {}
+
+    def _gain_and_basis(self, Ad, Q, lr: float):
+        """The predictor's gain and its free-response basis, kept for the next trial point: they depend on the
+        loss, the position term and the noise ratio only, and the solver's finite differences in the ball gain,
+        the offset and the delay leave those alone."""
+        key = (Ad.tobytes(), Q.tobytes(), lr)
+        got = self._gain_cache.get(key)
+        if got is None:
+            K, _ = _gain(Ad, Q, math.exp(lr))
+            got = _keep(self._gain_cache, key, (K, _free_basis(Ad - np.outer(K, [1.0, 0.0]), len(self.y))))
+        return got
 
     def values(self, z) -> dict[str, float]:
         v = dict(self.fixed)
@@ -275,14 +296,18 @@ class _Problem:
 
     def predictor(self, v):
         k, a0, c, tau, lr, p = (v[n] for n in _NAMES)
-        Ad, G0, G1, Q = _discrete(k, c, p, self.dt)
-        K, S = _gain(Ad, Q, math.exp(lr))
+        key = (float(k), float(c), float(p))         # the solver's steps in the offset, delay, noise ratio keep it
+        disc = self._discrete_cache.get(key)
+        if disc is None:
+            disc = _keep(self._discrete_cache, key, _discrete(k, c, p, self.dt))
+        Ad, G0, G1, Q = disc
+        K, H = self._gain_and_basis(Ad, Q, lr)
         W, u = self.inp.terms(k, c, p, a0, tau, self.dt, hold=(Ad, G0, G1))
-        return Ad, W, K, u
+        return Ad, W, K, u, H
 
     def innovations(self, v, return_state: bool = False):
-        Ad, W, K, u = self.predictor(v)
-        S, H, E = _run(Ad, W, K, self.y)
+        Ad, W, K, u, H = self.predictor(v)
+        S, H, E = _run(Ad, W, K, self.y, H)
         sl = slice(self.skip, None)
         coef, *_ = np.linalg.lstsq(H[sl], E[sl], rcond=None)
         e = E - H @ coef
@@ -386,6 +411,12 @@ def identify_ball(t, x, alpha, *, g: float = 9.81, options: BallOptions = BallOp
     IdentificationError
         For data it cannot use (too few samples, a constant angle) or a numerical failure.
     """
+    return _identify(t, x, alpha, g, options, checks)
+
+
+def _identify(t, x, alpha, g: float, options: BallOptions, checks: bool, baseline: bool = True) -> BallResult:
+    """:func:`identify_ball`; ``baseline`` False: without the no-angle predictor's fit (``baseline_fit_pct`` empty),
+    for the checks' refits of parts of the log, which use their ball gain only."""
     t = np.asarray(t, float).ravel()
     x = np.asarray(x, float).ravel()
     alpha = np.asarray(alpha, float).ravel()
@@ -438,7 +469,7 @@ def identify_ball(t, x, alpha, *, g: float = 9.81, options: BallOptions = BallOp
         z0[il] = _best_ratio(prob, z0, il, dt, lo[il], hi[il])
         best = _fit(prob, z0, lo, hi)
         fits[with_p] = (prob, *best)
-    return _assemble(t, x, alpha, dt, n_est, n_val, fits, g, options, checks)
+    return _assemble(t, x, alpha, dt, n_est, n_val, fits, g, options, checks, baseline)
 
 
 def _horizon_fits(states, Ad, W, x, n_est: int, n_val: int, skip: int, horizons) -> dict[str, float]:
@@ -454,7 +485,7 @@ def _horizon_fits(states, Ad, W, x, n_est: int, n_val: int, skip: int, horizons)
     return out
 
 
-def _assemble(t, x, alpha, dt, n_est, n_val, fits, g, options, checks: bool = True) -> BallResult:
+def _assemble(t, x, alpha, dt, n_est, n_val, fits, g, options, checks: bool = True, baseline: bool = True) -> BallResult:
     out = {}
     for with_p, (prob, sol, s2, cov, cond) in fits.items():
         v = prob.values(sol.x)
@@ -481,7 +512,7 @@ def _assemble(t, x, alpha, dt, n_est, n_val, fits, g, options, checks: bool = Tr
     params["noise_ratio_per_s3"] = math.exp(params.pop("log_noise_ratio"))
     se.pop("log_noise_ratio", None)
     # the baseline: the same predictor with no beam angle (k = 0), its loss, noise ratio and start fitted
-    base = _baseline(t, x, alpha, dt, n_est, n_val, prob.skip, options)
+    base = _baseline(t, x, alpha, dt, n_est, n_val, prob.skip, options) if baseline else {}
     e_est = sel["e"][prob.skip:n_est]
     ac = _autocorr(e_est, 10)
     details = {
@@ -498,7 +529,7 @@ def _assemble(t, x, alpha, dt, n_est, n_val, fits, g, options, checks: bool = Tr
     res = BallResult(params, se, sel["pred"], base, n_est, n_val, dt, details)
     if checks:
         def refit(ts, xs, alphas, opts):
-            return identify_ball(ts, xs, alphas, g=g, options=opts, checks=False)
+            return _identify(ts, xs, alphas, g, opts, checks=False, baseline=False)
         res.warnings.extend(ball_warnings(res, t, x, alpha, g, options, refit))
     return res
 
