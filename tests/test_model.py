@@ -122,6 +122,11 @@ def test_a_perturbed_spec_builds(spec):
     assert mm.rest_height_m(m, ix)[1] == pytest.approx(s2.ball.contact_depth_m, abs=1e-10)
 
 
+def _cross(a, b):
+    """a x b of two 3-vectors (np.cross costs ~40 us a call, most of a step's bookkeeping here)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def _contact_slip(model, data, ix):
     """Largest speed of the ball's surface at a contact relative to the beam there (m/s)."""
     worst = 0.0
@@ -133,12 +138,32 @@ def _contact_slip(model, data, ix):
         p = c.pos
         vb = data.qvel[ix.ball_dof:ix.ball_dof + 3]
         wb = data.xmat[ix.ball_body].reshape(3, 3) @ data.qvel[ix.ball_dof + 3:ix.ball_dof + 6]
-        v_ball = vb + np.cross(wb, p - data.xpos[ix.ball_body])
+        v_ball = vb + _cross(wb, p - data.xpos[ix.ball_body])
         mujoco.mj_objectVelocity(model, data, mujoco.mjtObj.mjOBJ_BODY, ix.beam_body, v6, 0)
         o = data.xpos[ix.beam_body]
-        v_beam = v6[3:] + np.cross(v6[:3], p - o)
+        v_beam = v6[3:] + _cross(v6[:3], p - o)
         worst = max(worst, float(np.linalg.norm(v_ball - v_beam)))
     return worst
+
+
+def _ball_normals(model, data, ball_geom):
+    """The normal force (N) of each contact of the ball now (mm.ball_contacts' numbers, without its
+    name lookups: the driven run below asks 12000 times)."""
+    f = np.zeros(6)
+    out = []
+    for i in range(data.ncon):
+        c = data.contact[i]
+        if ball_geom in (c.geom1, c.geom2):
+            mujoco.mj_contactForce(model, data, i, f)
+            out.append(float(f[0]))
+    return out
+
+
+def _along_beam(model, ix, qpos):
+    """(ball position along the beam m, beam angle rad) of recorded qpos rows (mm.ball_x_m over numpy)."""
+    q = np.asarray(qpos)
+    th = q[:, ix.hinge_qpos]
+    return mm.ball_x_m(th, q[:, ix.ball_qpos], q[:, ix.ball_qpos + 2], mm.hinge_origin_m(model, ix), xp=np), th
 
 
 @pytest.mark.parametrize("deg", [1, 2, 5, 10, 20])
@@ -150,15 +175,20 @@ def test_rolling_acceleration_on_a_held_beam(spec, held, deg):
     th = np.radians(deg)
     mm.place_ball(held, d, -0.2, th, sink_m=sink)
     n = int(0.25 / held.opt.timestep)
-    t, x, z, slip, normals = [], [], [], [], []
+    t, q, z, slip, normals = [], [], [], [], []
     for _ in range(n):
         mm.drive_beam(held, d, th, ix=ix)
         mujoco.mj_step(held, d)
         t.append(d.time)
-        x.append(mm.state4(held, d, ix)[0])
-        z.append(mm._ball_rel(held, d, ix)[0][2])
+        q.append(d.qpos.copy())
+        # the ball centre's height in the beam's frame (mm._ball_rel's position, without its velocity)
+        rot = d.xmat[ix.beam_body].reshape(3, 3)
+        z.append(rot[:, 2] @ (d.qpos[ix.ball_qpos:ix.ball_qpos + 3] - d.xpos[ix.beam_body]))
         slip.append(_contact_slip(held, d, ix))
         normals.append([f[0] for f in mm.ball_contacts(held, d).values()])
+    x = _along_beam(held, ix, q)[0]
+    assert x[-1] == pytest.approx(mm.state4(held, d, ix)[0], abs=1e-15)
+    assert z[-1] == pytest.approx(mm._ball_rel(held, d, ix)[0][2], abs=1e-15)
     acc = 2 * np.polyfit(t, x, 2)[0]
     exact = spec.environment.gravity_m_s2 * np.sin(th) / spec.rolling_factor
     assert acc == pytest.approx(exact, rel=0.005)
@@ -181,27 +211,38 @@ def test_driven_beam_tracks_the_exact_rolling_equation(spec, held):
     x0, v0 = -0.12, -(g * amp) / (spec.rolling_factor * w) + 0.08
     d = mujoco.MjData(held)
     mm.place_ball(held, d, x0, 0.0, theta_dot_rad_s=amp * w, x_dot_m_s=v0, sink_m=sink)
-    ts, xs, ths, ok = [0.0], [x0], [0.0], True
+    ts, qs, ok = [0.0], [d.qpos.copy()], True
     for _ in range(int(3.0 / held.opt.timestep)):
         t = d.time
         mm.drive_beam(held, d, amp * np.sin(w * t), amp * w * np.cos(w * t), -amp * w * w * np.sin(w * t), ix=ix)
         mujoco.mj_step(held, d)
-        s = mm.state4(held, d, ix)
         ts.append(d.time)
-        xs.append(s[0])
-        ths.append(s[2])
-        f = mm.ball_contacts(held, d)
-        ok &= len(f) == 2 and min(v[0] for v in f.values()) > 0
+        qs.append(d.qpos.copy())
+        f = _ball_normals(held, d, ix.ball_geom)
+        ok &= len(f) == 2 and min(f) > 0
     assert ok, "the ball must stay on both rails"
-    ts, xs = np.array(ts), np.array(xs)
+    ts = np.array(ts)
+    xs, ths = _along_beam(held, ix, qs)
+    assert xs[0] == pytest.approx(x0, abs=1e-12) and xs[-1] == pytest.approx(mm.state4(held, d, ix)[0], abs=1e-15)
     th = CubicSpline(ts, ths)
     th1, th2 = th.derivative(), th.derivative(2)
     assert np.max(np.abs(th1(ts))) == pytest.approx(2.0, rel=0.01)
 
-    def rhs(t, y):
-        return [y[1], (g * np.sin(th(t)) + y[0] * th1(t) ** 2 - (zb + 0.4 * rb * rb / a1) * th2(t)) / spec.rolling_factor]
+    knots, c = th.x, th.c             # the spline's cubic on each interval, for theta and its derivatives
 
-    sol = solve_ivp(rhs, (0, ts[-1]), [x0, v0], t_eval=ts, rtol=1e-10, atol=1e-12, max_step=1e-3)
+    def rhs(t, y):
+        i = min(max(int(np.searchsorted(knots, t)) - 1, 0), knots.size - 2)
+        h = t - knots[i]
+        c0, c1, c2, c3 = c[:, i]
+        p0, p1, p2 = ((c0 * h + c1) * h + c2) * h + c3, (3 * c0 * h + 2 * c1) * h + c2, 6 * c0 * h + 2 * c1
+        return [y[1], (g * np.sin(p0) + y[0] * p1 ** 2 - (zb + 0.4 * rb * rb / a1) * p2) / spec.rolling_factor]
+
+    probe = np.linspace(0.0, ts[-1], 7)
+    np.testing.assert_allclose([rhs(t, [0.1, 0.0])[1] for t in probe],
+                               (g * np.sin(th(probe)) + 0.1 * th1(probe) ** 2 - (zb + 0.4 * rb * rb / a1) * th2(probe))
+                               / spec.rolling_factor, rtol=1e-12, atol=1e-12)
+
+    sol = solve_ivp(rhs, (0, ts[-1]), [x0, v0], t_eval=ts, rtol=1e-10, atol=1e-12)
     err = xs - sol.y[0]
     assert np.ptp(xs) > 0.05
     # measured 0.30 mm RMS over 3 s at the 0.25 ms step, 0.17 mm at 1 ms (the soft contacts shorten the
@@ -299,18 +340,25 @@ def test_friction_on_reproduces_the_table_6_2_fit(spec):
 
 
 def test_twenty_seconds_of_random_input_raise_no_warning(spec):
-    # menagerie test/model_test.py style: random controls within ctrlrange, no data.warning
+    # menagerie test/model_test.py style: random controls within ctrlrange, a new one every step, no
+    # data.warning; stepped by mujoco.rollout (the same mj_step with the same controls, in C: the Python
+    # loop cost as much as the physics), which steps the MjData it is given, warnings included
+    from mujoco import rollout
+
     for scene in (False, True):
         m = mm.load_model(spec, scene=scene)
         d = mujoco.MjData(m)
         mm.place_ball(m, d, 0.05, 0.0)
-        rng = np.random.default_rng(0)
+        n = int(20.0 / m.opt.timestep)
         lo, hi = m.actuator_ctrlrange[0]
-        for _ in range(int(20.0 / m.opt.timestep)):
-            d.ctrl[:] = rng.uniform(lo, hi, size=m.nu)
-            mujoco.mj_step(m, d)
+        ctrl = np.random.default_rng(0).uniform(lo, hi, size=(n, m.nu))
+        what = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        x0 = np.empty(mujoco.mj_stateSize(m, what))
+        mujoco.mj_getState(m, d, x0, what)
+        states, _ = rollout.rollout(m, d, x0[None], ctrl[None])
+        assert d.time == pytest.approx(20.0) and states.shape[1] == n
         assert all(w.number == 0 for w in d.warning), [(i, w.number) for i, w in enumerate(d.warning) if w.number]
-        assert np.all(np.isfinite(d.qpos))
+        assert np.all(np.isfinite(states)) and np.all(np.isfinite(d.qpos))
 
 
 def test_few_contacts(spec):
