@@ -26,6 +26,13 @@ def _tight(**kw):
     return MPCDesign(eps=1e-8, max_iter=20000, time_limit_s=None, **kw)
 
 
+def _converged(**kw):
+    """Solved to 1e-5 with room to get there: on the closed loops below every solve ends "solved" (those
+    where the constraints bind in up to 13k iterations); at _tight's 1e-8 most of those stopped at the
+    20000-iteration cap instead (OSQP at a fixed rho), for the same tilt and inputs to 2e-4 of the limits."""
+    return MPCDesign(eps=1e-5, max_iter=20000, time_limit_s=None, **kw)
+
+
 def test_unconstrained_moves_are_the_discrete_lqr(spec):
     d = _tight()
     pb = MPCProblem(d, spec, 1e-3, spec.motor_voltage_limit_V)
@@ -64,13 +71,13 @@ def _closed_loop(pb, d0, r, steps, law):
 
 def test_input_limit_holds_where_the_lqr_exceeds_it(spec):
     """A 0.6 m error: the LQR asks for more than the board can give; the MPC never does."""
-    pb = MPCProblem(_tight(Q=(200.0, 1.0, 10.0, 1.0), R=0.01), spec, 1e-3, spec.motor_voltage_limit_V)
+    pb = MPCProblem(_converged(Q=(200.0, 1.0, 10.0, 1.0), R=0.01), spec, 1e-3, spec.motor_voltage_limit_V)
     U = spec.electronics.board_command_limit_V * spec.electronics.amplifier_gain
     assert pb.u_limit_V == pytest.approx(U)
     d0, r = (-0.6, 0.0, 0.0, 0.0), 0.3
     assert abs(pb.lqr_move(d0, r)) > 1.5 * U          # the constraint binds
     xs, us = _closed_loop(pb, d0, r, 150, lambda dh, r: pb.solve(dh, r)[0])
-    assert np.all(np.abs(us) <= U * (1 + 1e-6))
+    assert np.all(np.abs(us) <= U * (1 + 1e-6))      # measured: 4e-9 over
     assert np.max(np.abs(us)) > 0.99 * U              # and it is used
     assert abs(xs[-1, 0] - r) < 0.01                  # still gets there
 
@@ -78,7 +85,7 @@ def test_input_limit_holds_where_the_lqr_exceeds_it(spec):
 def test_soft_tilt_limit_holds_where_the_lqr_breaks_it(spec):
     """With a 3 deg tilt limit the LQR's closed loop tilts beyond it; the MPC's stays within."""
     lim = math.radians(3.0)
-    pb = MPCProblem(_tight(theta_limit_rad=lim), spec, 1e-3, spec.motor_voltage_limit_V)
+    pb = MPCProblem(_converged(theta_limit_rad=lim), spec, 1e-3, spec.motor_voltage_limit_V)
     d0, r = (-0.3, 0.0, 0.0, 0.0), 0.3
     xs_l, _ = _closed_loop(pb, d0, r, 300, lambda dh, r: min(max(pb.lqr_move(dh, r), -pb.u_limit_V), pb.u_limit_V))
     assert np.max(np.abs(xs_l[:, 2])) > 1.2 * lim
@@ -92,8 +99,8 @@ def test_soft_tilt_limit_holds_where_the_lqr_breaks_it(spec):
     xs, _ = _closed_loop(pb, d0, r, 300, law)
     # the sampled tilt honours the limit to within the solver's tolerance (slack zero); between
     # samples the continuous tilt may overshoot it a little (ZOH): check the samples
-    assert np.max(np.abs(xs[:, 2])) <= lim * (1 + 1e-3)
-    assert max(slacks) < 1e-4
+    assert np.max(np.abs(xs[:, 2])) <= lim * (1 + 1e-3)    # measured: 2.9e-4 over
+    assert max(slacks) < 1e-4                                # measured: 4e-8
     assert abs(xs[-1, 0] - r) < 0.01
 
 
@@ -187,10 +194,10 @@ def test_default_mpc_settles_the_0_3_m_step_on_the_twin(capsys):
     from ballbeam.tools.cli import main
 
     spec = load_spec()
-    assert main(["simulate", "--controller", "mpc", "--reference", "0.3", "--duration", "8", "--json"]) == 0
+    assert main(["simulate", "--controller", "mpc", "--reference", "0.3", "--duration", "5", "--json"]) == 0
     m = json.loads(capsys.readouterr().out)
     e = spec.electronics
-    # measured: 2.17 s (README); 8 s leaves the 1 s hold of the settling test and room for a slower twin
+    # measured: 2.17 s (README); 5 s leaves the 1 s hold of the settling test after the 3 s asked
     assert m["settling_time_5_s"] is not None and m["settling_time_5_s"] <= 3.0
     assert m["peak_voltage_V"] / e.amplifier_gain <= e.board_command_limit_V + 1e-9
     assert not m["left_beam"]
@@ -202,11 +209,12 @@ def test_soft_tilt_limit_holds_on_the_twin(tmp_path, capsys):
 
     f = tmp_path / "tilt3.json"
     f.write_text(json.dumps({"structure": "mpc", "theta_limit_rad": math.radians(3.0)}))
-    args = ["simulate", "--reference", "0.3", "--x0", "-0.3", "--duration", "12", "--json", "--controller"]
+    # 5 s: the tilt peaks in the first second; the limited run settles at 2.95 s and holds to the end
+    args = ["simulate", "--reference", "0.3", "--x0", "-0.3", "--duration", "5", "--json", "--controller"]
     assert main([*args, "mpc"]) == 0
     free = json.loads(capsys.readouterr().out)
     assert main([*args, str(f)]) == 0
     lim = json.loads(capsys.readouterr().out)
-    assert max(abs(free["tilt_min_deg"]), free["tilt_max_deg"]) > 2.5 * 3.0     # unconstrained: 9.7 deg
-    assert max(abs(lim["tilt_min_deg"]), lim["tilt_max_deg"]) <= 3.0 * 1.03    # measured: 3.03 deg
+    assert max(abs(free["tilt_min_deg"]), free["tilt_max_deg"]) > 2.5 * 3.0     # unconstrained: 9.6 deg
+    assert max(abs(lim["tilt_min_deg"]), lim["tilt_max_deg"]) <= 3.0 * 1.03    # measured: 3.07 deg
     assert lim["settling_time_5_s"] is not None and not lim["left_beam"]
