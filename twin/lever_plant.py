@@ -16,7 +16,7 @@ import mujoco
 from ballbeam.models import lever_model as lm
 from ballbeam.models.spec import RigSpec
 
-from .plants import delay_substeps
+from .substeps import delay_substeps
 
 __all__ = ["LeverPlant", "end_stop_x_m"]
 

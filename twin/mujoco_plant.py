@@ -15,7 +15,7 @@ import mujoco
 
 from ballbeam.models.spec import RigSpec
 
-from .plants import delay_substeps
+from .substeps import delay_substeps
 
 __all__ = ["MujocoPlant"]
 

@@ -30,19 +30,10 @@ from ballbeam.models.friction import FrictionLaw
 from ballbeam.models.mjcf import physics_dt_s_for
 from ballbeam.models.spec import RigSpec
 
+from .substeps import delay_substeps
+
 __all__ = ["LinearPlant", "NonlinearPlant", "IvpPlant", "MotorElectrics", "damping_and_friction", "delay_substeps",
            "physics_substeps"]
-
-
-def delay_substeps(delay_s: float, dt_s: float, substeps: int) -> int:
-    """The computation delay as a whole number of physics substeps (ValueError otherwise)."""
-    if not 0.0 <= delay_s < dt_s:
-        raise ValueError(f"the computation delay must lie in [0, {dt_s}) s, got {delay_s}")
-    h = dt_s / substeps
-    n = round(delay_s / h)
-    if abs(n * h - delay_s) > 1e-9:
-        raise ValueError(f"the computation delay {delay_s} s is not a multiple of the physics step {h} s")
-    return int(n)
 
 
 def damping_and_friction(spec: RigSpec, friction: bool) -> tuple[float, float, float]:
