@@ -40,6 +40,14 @@ def rig_log(tmp_path_factory, spec):
     return _rig_log(spec, tmp_path_factory.mktemp("overlay") / "rig.csv")
 
 
+@pytest.fixture(scope="module")
+def long_log(tmp_path_factory, spec):
+    """(meta, data) of a 6 s virtual-rig run, for the offline and the live re-synced shadow (the open
+    loop's drift needs the 6 s: over 4 s left alone it is no worse than re-synced)."""
+    from ballbeam.models.runlog import read_log
+    return read_log(_rig_log(spec, tmp_path_factory.mktemp("overlay") / "long.csv", duration_s=6.0))
+
+
 def _rows(rrd):
     """{entity path: (time rows, static rows, components)} of an .rrd, read back with rerun.chunk.RrdReader."""
     from rerun.chunk import RrdReader
@@ -163,18 +171,36 @@ def test_closed_loop_stepper_is_simulate(spec):
     assert np.array_equal(out[:, 0], run.data["x_true"]) and np.array_equal(out[:, 2], run.data["u"])
 
 
-def test_live_streamer_rrd(spec, tmp_path):
-    """The live streamer logs the rig and the shadow twin, decimated, from a separate process."""
+LIVE_SAMPLES, LIVE_RATE_HZ = 2000, 100.0
+
+
+@pytest.fixture(scope="module")
+def live_session(spec, tmp_path_factory):
+    """One live-streamer session (a process start is seconds of imports, so the two tests below share
+    it): a shadow twin saved to an .rrd, the process pinned to one CPU where Linux can pin. Returns
+    (the CPU or None, {thread id: (affinity, scheduler)} read while it ran, its statistics, the .rrd)."""
     from ballbeam.twin.rerun_live import LiveStreamer
 
-    rrd = tmp_path / "live.rrd"
-    n, rate = 2000, 100.0
-    s = LiveStreamer(spec, 1e-3, sink="save", save_path=rrd, twins=("shadow",), rate_Hz=rate)
+    rrd = tmp_path_factory.mktemp("live") / "live.rrd"
+    cpu = min(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+    s = LiveStreamer(spec, 1e-3, sink="save", save_path=rrd, twins=("shadow",), rate_Hz=LIVE_RATE_HZ,
+                     cpus=None if cpu is None else [cpu])
     s.push(0.0, 0.0, 0.0, 0.0, 0.0)          # before start: a no-op
+    threads = {}
     with s:
+        if cpu is not None:
+            for t in os.listdir(f"/proc/{s._proc.pid}/task"):
+                threads[int(t)] = (os.sched_getaffinity(int(t)), os.sched_getscheduler(int(t)))
+        n = LIVE_SAMPLES
         for k in range(n):
             s.push(k * 1e-3, 0.001 * k / n, 0.0, 0.5, 0.1)
-    st = s.stats
+    return cpu, threads, s.stats, rrd
+
+
+def test_live_streamer_rrd(live_session):
+    """The live streamer logs the rig and the shadow twin, decimated, from a separate process."""
+    _, _, st, rrd = live_session
+    n, rate = LIVE_SAMPLES, LIVE_RATE_HZ
     assert st["pushed"] == n and st["dropped"] == 0 and st["twin_steps"] == n
     assert st["rms"]["u"] == 0.0 and st["rms"]["x"] > 0        # the shadow twin is fed the rig's voltage
     every = int(round(1.0 / (rate * 1e-3)))
@@ -186,14 +212,13 @@ def test_live_streamer_rrd(spec, tmp_path):
     assert rows["twin/model/ball/ball"][1] == 1
 
 
-def test_resynced_shadow_measures_model_error_not_drift(spec, tmp_path):
+def test_resynced_shadow_measures_model_error_not_drift(spec, long_log):
     # the virtual rig is the twin itself: the shadow fed its voltage differs from it only by the
     # unmeasured input noise and the sensors' noise, so put back on the measured state every 0.5 s
     # its gap stays at the noise's size, while left alone the unstable open loop drifts away
-    from ballbeam.models.runlog import read_log
     from ballbeam.twin.shadow import shadow_replay
 
-    meta, data = read_log(_rig_log(spec, tmp_path / "long.csv", duration_s=6.0))
+    meta, data = long_log
     rms = {}
     for resync in (0.0, 0.5):
         tw = shadow_replay(spec, meta, data, resync_s=resync)
@@ -219,14 +244,13 @@ def test_trailing_state_is_exact_for_a_constant_acceleration():
         trailing_state(t[:2], t[:2], t[:2])
 
 
-def test_live_resynced_shadow_measures_model_error_not_drift(spec, tmp_path):
+def test_live_resynced_shadow_measures_model_error_not_drift(spec, long_log, tmp_path):
     # the live worker, fed a virtual-rig log in 100-sample chunks as from the ring: re-synced
     # every 0.5 s from a causal fit over 0.3 s, its shadow stays within the sensor noise's size of the rig,
     # as the offline replay's does (test above), and far closer than left alone
-    from ballbeam.models.runlog import read_log
     from ballbeam.twin.rerun_worker import _LiveWorker
 
-    meta, data = read_log(_rig_log(spec, tmp_path / "long.csv", duration_s=6.0))
+    meta, data = long_log
     rows = np.column_stack([data["t"], data["x"], data["theta"], data["u"], data["reference"]])
     rms = {}
     for resync in (0.0, 0.5):
@@ -246,18 +270,15 @@ def test_live_resynced_shadow_measures_model_error_not_drift(spec, tmp_path):
 
 
 @pytest.mark.skipif(not hasattr(os, "sched_getaffinity"), reason="CPU affinity needs Linux")
-def test_live_streamer_runs_on_the_cpus_given(spec, tmp_path):
+def test_live_streamer_runs_on_the_cpus_given(live_session, spec, tmp_path):
     # the stream's process keeps off the loop's CPU: every thread, those numpy's import started
     # before the pinning and Rerun's after it
     from ballbeam.twin.rerun_live import LiveStreamer
 
-    cpu = min(os.sched_getaffinity(0))
-    with LiveStreamer(spec, 1e-3, sink="save", save_path=tmp_path / "c.rrd", twins=(), cpus=[cpu]) as s:
-        pid = s._proc.pid
-        threads = os.listdir(f"/proc/{pid}/task")
-        assert len(threads) > 1 and all(os.sched_getaffinity(int(t)) == {cpu} for t in threads)
-        # and every thread at the lowest priority, so that a busy machine gives the loop the CPU
-        assert all(os.sched_getscheduler(int(t)) == os.SCHED_IDLE for t in threads)
+    cpu, threads, _, _ = live_session
+    assert len(threads) > 1 and all(aff == {cpu} for aff, _ in threads.values())
+    # and every thread at the lowest priority, so that a busy machine gives the loop the CPU
+    assert all(sched == os.SCHED_IDLE for _, sched in threads.values())
     with pytest.raises(ValueError, match="CPU"):
         LiveStreamer(spec, 1e-3, sink="save", save_path=tmp_path / "d.rrd", cpus=[])
 
