@@ -137,12 +137,12 @@ def test_cli_renders_20_s_run_with_requested_frames_size_and_duration(tmp_path):
     from ballbeam.tools.cli import main
 
     out = tmp_path / "run.mp4"
-    fps, size = 5.0, (160, 120)
-    assert main(["render", "--duration", "20", "--save", str(out), "--size", "160x120", "--fps", "5", "--no-progress"]) == 0
+    fps, size = 2.0, (160, 120)          # a frame costs ~30 ms whatever its size: few and small
+    assert main(["render", "--duration", "20", "--save", str(out), "--size", "160x120", "--fps", "2", "--no-progress"]) == 0
     meta, frames = _decode(out)
     assert meta["codec"] == "h264" and meta["pix_fmt"].startswith("yuv420p")
     assert tuple(meta["size"]) == size
-    assert frames.shape == (100, 120, 160, 3)              # 20 s x 5 fps
+    assert frames.shape == (40, 120, 160, 3)               # 20 s x 2 fps
     assert meta["fps"] == pytest.approx(fps)
     assert meta["duration"] == pytest.approx(20.0, abs=0.5 / fps)
     assert frames.shape[0] / meta["fps"] == pytest.approx(20.0)
@@ -153,13 +153,14 @@ def test_cli_renders_20_s_run_with_requested_frames_size_and_duration(tmp_path):
 @pytest.mark.egl
 @pytest.mark.skipif(bool(_GL), reason=f"no offscreen OpenGL: {_GL}")
 def test_consecutive_frames_differ_where_the_ball_moves(tmp_path, ideal_run, scene_model):
-    fps = 5.0
+    # 2 fps: 14 pairs of frames with the ball rolling, 12 with the rig still (the ball creeps until 13 s)
+    fps = 2.0
     tr = R.Trajectory.from_run(ideal_run)
     res = R.render_video(tr, tmp_path / "run.mp4", model=scene_model, size=(160, 120), fps=fps, readout=False,
                          progress=False)
-    assert res.frames == 100 and res.duration_s == pytest.approx(20.0)
+    assert res.frames == 40 and res.duration_s == pytest.approx(20.0)
     _, frames = _decode(res.path)
-    assert frames.shape == (100, 120, 160, 3)
+    assert frames.shape == (40, 120, 160, 3)
     s = tr.at(R.frame_times(tr.duration_s, fps))
     dx = np.abs(np.diff(s["x"]))
     dth = np.abs(np.diff(s["theta"]))
@@ -197,7 +198,9 @@ def test_side_by_side_halves_are_the_single_renders_with_the_whole_frames_field(
     fovy = float(scene_model.cam_fovy[cid])
     wide.cam_fovy[cid] = math.degrees(2 * math.atan(16 / 9 * math.tan(math.radians(fovy) / 2)))
     both = first(scene_model, [a, b], (192, 96))
-    fa, fb = first(wide, [a], (96, 96)), first(wide, [b], (96, 96))
+    with R.OffscreenRenderer(wide, 96, 96, readout=False) as r:      # the two single renders in one context
+        fa, fb = (r.render([{k: float(v[0]) for k, v in tr.at(np.zeros(1)).items()}]).astype(np.int16)
+                  for tr in (a, b))
     assert np.abs(both[:, :96] - fa).max() <= 2
     assert np.abs(both[:, 96:] - fb).max() <= 2
     assert np.abs(fa - fb).mean() > 1                  # and the two runs do look different
@@ -282,14 +285,27 @@ def test_every_camera_draws_only_the_rig_and_the_whole_beam(spec):
 @pytest.mark.egl
 @pytest.mark.skipif(bool(_GL), reason=f"no offscreen OpenGL: {_GL}")
 def test_readout_is_drawn_and_every_camera_renders(scene_model):
+    # every camera with and without the readout from one renderer (a render context costs ~0.5 s to
+    # make, a frame ~30 ms); render_frames' frame of a camera is the renderer's. The first frame after
+    # a change of camera differs from the next ones by 1-2 in a few % of the pixels (llvmpipe), so
+    # each camera draws once before its two frames are kept
     tr = R.Trajectory(t=[0.0, 1.0], x=0.1, theta=0.02, reference=0.2, u=1.5, label="test")
+    p = {"t": 0.0, "x": 0.1, "theta": 0.02, "reference": 0.2, "u": 1.5}
     frames = {}
+    with R.OffscreenRenderer(scene_model, 320, 240) as r:
+        for cam in R.CAMERAS:
+            r.readout = False
+            r.render([p], cam, [tr.label])
+            for readout in (False, True):
+                r.readout = readout
+                frames[cam, readout] = r.render([p], cam, [tr.label]).astype(np.int16)
     for cam in R.CAMERAS:
-        for readout in (False, True):
-            gen = R.render_frames([tr], scene_model, camera=cam, size=(320, 240), fps=2.0, readout=readout)
-            frames[cam, readout] = next(gen).astype(np.int16)
-            gen.close()
         assert frames[cam, False].std() > 5, cam
+    gen = R.render_frames([tr], scene_model, camera="front", size=(320, 240), fps=2.0, readout=True)
+    first = next(gen).astype(np.int16)
+    gen.close()
+    assert np.abs(first - frames["front", True]).max() <= 2     # a frame rendered again differs by 1 at most
+    assert np.abs(first - frames["three_quarter", True]).mean() > 1
     plain, text = frames["three_quarter", False], frames["three_quarter", True]
     changed = np.abs(text - plain).max(axis=2) > 0
     h, w = changed.shape

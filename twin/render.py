@@ -40,7 +40,7 @@ from .gl import check_gl, gl_backend, import_mujoco, open_context, reason
 from .trajectory import RenderError, Trajectory, frame_times
 
 __all__ = ["Poser", "RenderError", "Quality", "QUALITY", "Trajectory", "frame_times", "gl_backend", "import_mujoco", "check_gl",
-           "OffscreenRenderer", "render_frames", "render_video", "RenderResult", "CAMERAS", "STEREO_IPD_M",
+           "OffscreenRenderer", "camera_id", "render_frames", "render_video", "RenderResult", "CAMERAS", "STEREO_IPD_M",
            "STEREO_NAME_TAGS", "stereo_name"]
 
 #: Interpupillary distance of the stereo cameras (m): 63 mm, the mean adult IPD (N. A. Dodgson,
@@ -218,14 +218,7 @@ class OffscreenRenderer:
 
     def camera_id(self, camera: str) -> int:
         """The id of a named camera of the model (-1 for ``follow``); RenderError naming the cameras there are."""
-        mj = self._mj
-        if camera == "follow":
-            return -1
-        cid = mj.mj_name2id(self.model, mj.mjtObj.mjOBJ_CAMERA, camera)
-        if cid < 0:
-            names = [mj.mj_id2name(self.model, mj.mjtObj.mjOBJ_CAMERA, i) for i in range(self.model.ncam)]
-            raise RenderError(f"no camera {camera!r}; there are {', '.join(names + ['follow'])}")
-        return cid
+        return camera_id(self.model, camera)
 
     def _set_camera(self, camera: str) -> None:
         mj, cam = self._mj, self._cam
@@ -344,6 +337,18 @@ class OffscreenRenderer:
             pass
 
 
+def camera_id(model, camera: str) -> int:
+    """The id of a named camera of ``model`` (-1 for ``follow``); RenderError naming the cameras there are."""
+    mj = import_mujoco()
+    if camera == "follow":
+        return -1
+    cid = mj.mj_name2id(model, mj.mjtObj.mjOBJ_CAMERA, camera)
+    if cid < 0:
+        names = [mj.mj_id2name(model, mj.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
+        raise RenderError(f"no camera {camera!r}; there are {', '.join(names + ['follow'])}")
+    return cid
+
+
 def _readout(p: dict, angle: str = "beam angle") -> tuple[str, str]:
     """The readout's two columns: names and values (SI units; the angle also in degrees)."""
     ref = p["reference"]
@@ -420,8 +425,8 @@ def render_frames(trajectories: Sequence[Trajectory], model, *, camera: str = "t
     times = frame_times(dur, fps)
     if stereo_ipd_m is not None and len(trajectories) != 1:
         raise RenderError("side-by-side stereo shows one run, not several side by side")
+    camera_id(model, camera)             # a camera the model lacks: before the render context (~0.5 s)
     with OffscreenRenderer(model, w, h, quality=quality, readout=readout, stereo_ipd_m=stereo_ipd_m) as r:
-        r.camera_id(camera)
         samples = [tr.at(times + tr.t[0]) for tr in trajectories]
         for s in samples:
             s["t"] = times
