@@ -27,11 +27,12 @@ def _volts(*v):
 
 @pytest.mark.egl
 @pytest.mark.parametrize("env_id, kw", [(bg.ENV_ID, {}), (bg.ENV_ID, {"spec": "bb01"}),
-                                        (bg.RIG_ENV_ID, {"board": "virtual"})])
+                                        (bg.RIG_ENV_ID, {"board": "virtual", "level_s": 0.3, "ramp_s": 0.2})])
 def test_check_env_passes_with_no_flag(env_id, kw):
     """Gymnasium's own checker, as a user runs it, on the twin (both rigs) and the rig env: every check, the
     render of each declared mode included (rgb_array by EGL; "human" is declared only where a display can be
-    opened), and no warning at all (the float32 action space normalised to [-1, 1] draws none)."""
+    opened), and no warning at all (the float32 action space normalised to [-1, 1] draws none). The rig env
+    levels for 0.3 s at each of the checker's 13 resets, not 1.5 s (0.9 s of periods a reset, not 2.1 s)."""
     import warnings
 
     from gymnasium.utils.env_checker import check_env
@@ -190,7 +191,9 @@ def test_computation_delay_is_the_undelayed_env_under_the_shifted_actions():
 
 
 def test_delay_draws_cover_whole_physics_steps_in_the_range():
-    env = _make(randomisation={"delay_s": (0.0, 0.005)}).unwrapped
+    # 0.1 s episodes: the draws do not depend on the length (the same ones as of 20 s episodes), a reset
+    # then draws its noise tracks in 1 ms, not 10
+    env = _make(randomisation={"delay_s": (0.0, 0.005)}, duration_s=0.1).unwrapped
     env.reset(seed=0)
     seen = set()
     for _ in range(200):
@@ -205,7 +208,8 @@ def test_delay_draws_cover_whole_physics_steps_in_the_range():
 
 
 def test_policy_4_6_takes_the_ball_to_0_2_m():
-    env = _make(env_step_s=0.001, reference_m=0.2)
+    # 12 s: the ball is within the band for good from 7.8 s (measured; 1.1 mm off at most over the last 2 s)
+    env = _make(env_step_s=0.001, reference_m=0.2, duration_s=12.0)
     pol = policy_from_controller("4.6", env)
     obs, info = env.reset(seed=1)
     x = []
@@ -214,7 +218,7 @@ def test_policy_4_6_takes_the_ball_to_0_2_m():
         x.append(info["x_true_m"])
         if term or trunc:
             break
-    assert not term and info["t_s"] == pytest.approx(20.0)
+    assert not term and info["t_s"] == pytest.approx(12.0)
     tail = np.array(x[-2000:])                                   # the last 2 s
     assert np.all(np.abs(tail - 0.2) < 0.01), (tail.min(), tail.max())   # within 5 % of the step
 
