@@ -59,11 +59,12 @@ def test_sliding_variable_reaches_its_layer_in_finite_time_and_stays(spec):
     assert np.max(np.abs(V)) < c.voltage_limit_V        # the law never needed the limit
 
 
-def _total_variation(run):
+def _total_variation(run, from_s):
+    """The command's total variation per second from ``from_s`` to the end (V/s)."""
     u = run.data["u"]
     t = run.data["t"]
-    tail = t >= t[-1] - 10.0
-    return float(np.sum(np.abs(np.diff(u[tail]))) / 10.0)
+    tail = t >= from_s
+    return float(np.sum(np.abs(np.diff(u[tail]))) / (t[-1] + t[1] - t[0] - from_s))
 
 
 def test_boundary_layer_stops_the_dead_zone_chatter(spec):
@@ -72,13 +73,15 @@ def test_boundary_layer_stops_the_dead_zone_chatter(spec):
     from ballbeam.twin.scenario import Reference, Scenario
     from ballbeam.twin.sim import simulate
 
+    # the 3 s after the 4 s approach (the sign law chatters from the start; over 7 to 14 s runs the ratio
+    # is 14x to 19x whatever the length)
     comp = DeadZoneCompensator(polarity=spec.motor_friction.polarity)
-    sc = Scenario(duration_s=14.0, reference=Reference(kind="step", amplitude=0.2))
+    sc = Scenario(duration_s=7.0, reference=Reference(kind="step", amplitude=0.2))
     tv = {}
     for name, rate in (("layer", SMCDesign().layer_rate_rad_s), ("sign", 1e6)):
         c = SMCDesign(layer_rate_rad_s=rate).build(spec, 1e-3, 24.0, deadzone=comp)
-        tv[name] = _total_variation(simulate(spec, c, sc, plant="twin"))
-    assert tv["sign"] > 10.0 * tv["layer"]             # measured: 46x (2430 vs 53 V/s)
+        tv[name] = _total_variation(simulate(spec, c, sc, plant="twin"), 4.0)
+    assert tv["sign"] > 10.0 * tv["layer"]             # measured: 17x (2419 vs 140 V/s)
 
 
 def test_default_smc_settles_the_0_3_m_step_on_the_twin(capsys):
@@ -86,10 +89,11 @@ def test_default_smc_settles_the_0_3_m_step_on_the_twin(capsys):
     from ballbeam.tools.cli import main
 
     spec = load_spec()
-    assert main(["simulate", "--controller", "sliding-mode", "--reference", "0.3", "--duration", "20", "--json"]) == 0
+    assert main(["simulate", "--controller", "sliding-mode", "--reference", "0.3", "--duration", "6", "--json"]) == 0
     m = json.loads(capsys.readouterr().out)
     e = spec.electronics
-    assert m["settling_time_5_s"] is not None and m["settling_time_5_s"] <= 15.0
+    # measured: 3.69 s; 6 s leaves the 1 s hold of the settling test after the 5 s asked
+    assert m["settling_time_5_s"] is not None and m["settling_time_5_s"] <= 5.0
     assert m["peak_voltage_V"] / e.amplifier_gain <= e.board_command_limit_V + 1e-9
     assert not m["left_beam"]
 
