@@ -135,7 +135,8 @@ def test_montecarlo_prints_the_bad_extreme_of_each_metric(capsys):
     assert worst("tilt_max_deg", [-1.0, -3.0, 2.0]) == 2.0
     assert worst("steady_state_error_m", [0.01, -0.02, 0.015]) == -0.02
     assert worst("settling_time_5_s", [np.nan, np.nan]) is None
-    assert main(["montecarlo", "--nsim", "4", "--duration", "2", "--workers", "1", "--no-progress"]) == 0
+    # the labels of the table: two short twins have every metric (worst's numbers are checked above)
+    assert main(["montecarlo", "--nsim", "2", "--duration", "1", "--workers", "1", "--no-progress"]) == 0
     lines = {ln.split()[0]: ln for ln in capsys.readouterr().out.splitlines()[1:]}
     assert " min " in lines["tilt_min_deg"] and " max " not in lines["tilt_min_deg"]
     assert " max " in lines["tilt_max_deg"]
@@ -163,7 +164,8 @@ def test_montecarlo_runs_a_saved_design_file_as_its_preset(tmp_path, capsys):
     f = tmp_path / "d.json"
     assert main(["design", "--preset", "4.4.2", "--save", str(f)]) == 0
     capsys.readouterr()
-    base = ["montecarlo", "--nsim", "3", "--duration", "2", "--workers", "1", "--no-progress", "--json"]
+    # two 1 s twins: any difference of the gains shows in every figure's last digits
+    base = ["montecarlo", "--nsim", "2", "--duration", "1", "--workers", "1", "--no-progress", "--json"]
     assert main([*base, "--controller", "4.4.2"]) == 0
     by_preset = json.loads(capsys.readouterr().out)
     assert main([*base, "--controller", str(f)]) == 0
