@@ -125,12 +125,12 @@ def _lqr(bb01, reference=None, name="lqr"):
 
 
 def test_lqr_tracks_the_ee222_sine(bb01):
-    """30 s of the EE222 sine on the MuJoCo twin through twin.sim.simulate, the one closed-loop step and the
-    full chain (the 90 s run is the README's command)."""
+    """20 s (two periods) of the EE222 sine on the MuJoCo twin through twin.sim.simulate, the one closed-loop
+    step and the full chain (the 90 s run is the README's command)."""
     from ballbeam.twin.scenario import Scenario
     from ballbeam.twin.sim import simulate
     ctrl, desc = _lqr(bb01, ee222.EE222_REFERENCE)
-    r = simulate(bb01, ctrl, Scenario(duration_s=30.0, reference=ee222.EE222_REFERENCE))
+    r = simulate(bb01, ctrl, Scenario(duration_s=20.0, reference=ee222.EE222_REFERENCE))
     m = ee222.ee222_metrics(r)
     assert m["rms_error_m"] < 0.010 and not r.left_beam and desc["feedforward"]
     d = r.data
@@ -144,8 +144,8 @@ def test_lqr_tracks_the_ee222_sine(bb01):
     np.testing.assert_allclose(d["raw_ai_V"] / lsb, np.round(d["raw_ai_V"] / lsb), atol=1e-9)
     # the feedforward is what tracks the sine: without it the same LQR lags
     ctrl0, _ = _lqr(bb01, None)
-    r0 = simulate(bb01, ctrl0, Scenario(duration_s=30.0, reference=ee222.EE222_REFERENCE))
-    assert ee222.ee222_metrics(r0)["rms_error_m"] > 2 * m["rms_error_m"]
+    r0 = simulate(bb01, ctrl0, Scenario(duration_s=20.0, reference=ee222.EE222_REFERENCE))
+    assert ee222.ee222_metrics(r0)["rms_error_m"] > 2 * m["rms_error_m"]      # measured: 12.2 mm against 1.85
 
 
 def test_bb01_sensor_calibration_is_k_bs(bb01):
@@ -214,7 +214,7 @@ def test_cli_simulate_bb01(capsys):
 def test_cli_log_carries_theta_and_alpha(tmp_path):
     from ballbeam.models.runlog import read_log
     from ballbeam.tools.cli import main
-    assert main(["simulate", "--spec", "bb01", "--duration", "3", "--reference", "0.05", "--out", str(tmp_path)]) == 0
+    assert main(["simulate", "--spec", "bb01", "--duration", "0.5", "--reference", "0.05", "--out", str(tmp_path)]) == 0
     meta, data = read_log(tmp_path / "run.csv")
     assert meta["layout"] == "lever_arm"
     for col in ("t", "x", "theta", "alpha", "u", "reference"):
@@ -239,12 +239,14 @@ def test_cli_validate_linearisation_bb01(capsys):
 
 def test_a_design_on_ee222s_model_loses_the_ball(bb01):
     """EE222's simplified servo (K = 10 rad/s/V, tau = 0.1 s) is 6.5 times the SRV02's gain from its electrics:
-    an LQR designed on it does not hold the ball on the twin; a run whose ball leaves scores inf."""
+    an LQR designed on it does not hold the ball on the twin; a run whose ball leaves scores inf, whatever
+    its length (12 s of the course's reference: the ball is past the travel at 8.8 s)."""
+    from ballbeam.twin.scenario import Scenario
     from ballbeam.twin.sim import simulate
     ctrl, _ = _lqr(bb01, ee222.EE222_REFERENCE, name="lqr-ee222")
-    r = simulate(bb01, ctrl, ee222.ee222_scenario())
+    r = simulate(bb01, ctrl, Scenario(duration_s=12.0, reference=ee222.ee222_scenario().reference))
     m = ee222.ee222_metrics(r)
-    assert r.left_beam and math.isinf(m["ee222_score"])
+    assert r.left_beam and math.isinf(m["ee222_score"]) and not m["ee222_complete"]
 
 
 def test_every_bb01_number_names_its_source(bb01):
@@ -295,15 +297,15 @@ def test_cli_chain_and_scenario_flags_act_on_the_lever_twin(capsys):
     """The lever-arm twin takes the thesis rig's scenario and chain flags (one chain, one step)."""
     import json
     from ballbeam.tools.cli import main
-    base = ["simulate", "--spec", "bb01", "--duration", "3", "--reference", "0.0", "--json"]
+    base = ["simulate", "--spec", "bb01", "--duration", "2", "--reference", "0.0", "--json"]   # the push at 1 s
     assert main(base) == 0
     still = json.loads(capsys.readouterr().out)
     assert main([*base, "--push", "1,0.05,0.05"]) == 0
     pushed = json.loads(capsys.readouterr().out)
-    assert pushed["rms_error_m"] > 2 * still["rms_error_m"]
+    assert pushed["rms_error_m"] > 2 * still["rms_error_m"]          # measured: 7.1 mm against 0.16 mm
     for extra in (["--delay", "0.001"], ["--no-friction"], ["--ideal"], ["--no-noise", "--no-adc"]):
         assert main([*base, *extra]) == 0
-        assert json.loads(capsys.readouterr().out)["rms_error_m"] < 0.01
+        assert json.loads(capsys.readouterr().out)["rms_error_m"] < 1e-3      # measured: 0.16 to 0.23 mm
 
 
 def _gl_problem():
@@ -318,8 +320,8 @@ def test_render_bb01_poses_the_linkage(tmp_path, capsys):
     from ballbeam.twin.render import OffscreenRenderer
     out = tmp_path / "bb01.mp4"
     assert main(["render", "--spec", "bb01", "--duration", "0.5", "--reference", "0.05", "--size", "320x180",
-                 "--save", str(out), "--no-progress"]) == 0
-    assert out.stat().st_size > 0 and "15 frames" in capsys.readouterr().out
+                 "--fps", "10", "--save", str(out), "--no-progress"]) == 0
+    assert out.stat().st_size > 0 and "5 frames" in capsys.readouterr().out
     from ballbeam.models.model import load_model
     bb01 = load_spec("bb01")
     model = load_model(bb01, scene=True)
