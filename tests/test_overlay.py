@@ -171,36 +171,18 @@ def test_closed_loop_stepper_is_simulate(spec):
     assert np.array_equal(out[:, 0], run.data["x_true"]) and np.array_equal(out[:, 2], run.data["u"])
 
 
-LIVE_SAMPLES, LIVE_RATE_HZ = 2000, 100.0
-
-
-@pytest.fixture(scope="module")
-def live_session(spec, tmp_path_factory):
-    """One live-streamer session (a process start is seconds of imports, so the two tests below share
-    it): a shadow twin saved to an .rrd, the process pinned to one CPU where Linux can pin. Returns
-    (the CPU or None, {thread id: (affinity, scheduler)} read while it ran, its statistics, the .rrd)."""
+def test_live_streamer_rrd(spec, tmp_path):
+    """The live streamer logs the rig and the shadow twin, decimated, from a separate process."""
     from ballbeam.twin.rerun_live import LiveStreamer
 
-    rrd = tmp_path_factory.mktemp("live") / "live.rrd"
-    cpu = min(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
-    s = LiveStreamer(spec, 1e-3, sink="save", save_path=rrd, twins=("shadow",), rate_Hz=LIVE_RATE_HZ,
-                     cpus=None if cpu is None else [cpu])
+    rrd = tmp_path / "live.rrd"
+    n, rate = 2000, 100.0
+    s = LiveStreamer(spec, 1e-3, sink="save", save_path=rrd, twins=("shadow",), rate_Hz=rate)
     s.push(0.0, 0.0, 0.0, 0.0, 0.0)          # before start: a no-op
-    threads = {}
     with s:
-        if cpu is not None:
-            for t in os.listdir(f"/proc/{s._proc.pid}/task"):
-                threads[int(t)] = (os.sched_getaffinity(int(t)), os.sched_getscheduler(int(t)))
-        n = LIVE_SAMPLES
         for k in range(n):
             s.push(k * 1e-3, 0.001 * k / n, 0.0, 0.5, 0.1)
-    return cpu, threads, s.stats, rrd
-
-
-def test_live_streamer_rrd(live_session):
-    """The live streamer logs the rig and the shadow twin, decimated, from a separate process."""
-    _, _, st, rrd = live_session
-    n, rate = LIVE_SAMPLES, LIVE_RATE_HZ
+    st = s.stats
     assert st["pushed"] == n and st["dropped"] == 0 and st["twin_steps"] == n
     assert st["rms"]["u"] == 0.0 and st["rms"]["x"] > 0        # the shadow twin is fed the rig's voltage
     every = int(round(1.0 / (rate * 1e-3)))
@@ -270,15 +252,18 @@ def test_live_resynced_shadow_measures_model_error_not_drift(spec, long_log, tmp
 
 
 @pytest.mark.skipif(not hasattr(os, "sched_getaffinity"), reason="CPU affinity needs Linux")
-def test_live_streamer_runs_on_the_cpus_given(live_session, spec, tmp_path):
+def test_live_streamer_runs_on_the_cpus_given(spec, tmp_path):
     # the stream's process keeps off the loop's CPU: every thread, those numpy's import started
     # before the pinning and Rerun's after it
     from ballbeam.twin.rerun_live import LiveStreamer
 
-    cpu, threads, _, _ = live_session
-    assert len(threads) > 1 and all(aff == {cpu} for aff, _ in threads.values())
-    # and every thread at the lowest priority, so that a busy machine gives the loop the CPU
-    assert all(sched == os.SCHED_IDLE for _, sched in threads.values())
+    cpu = min(os.sched_getaffinity(0))
+    with LiveStreamer(spec, 1e-3, sink="save", save_path=tmp_path / "c.rrd", twins=(), cpus=[cpu]) as s:
+        pid = s._proc.pid
+        threads = os.listdir(f"/proc/{pid}/task")
+        assert len(threads) > 1 and all(os.sched_getaffinity(int(t)) == {cpu} for t in threads)
+        # and every thread at the lowest priority, so that a busy machine gives the loop the CPU
+        assert all(os.sched_getscheduler(int(t)) == os.SCHED_IDLE for t in threads)
     with pytest.raises(ValueError, match="CPU"):
         LiveStreamer(spec, 1e-3, sink="save", save_path=tmp_path / "d.rrd", cpus=[])
 
