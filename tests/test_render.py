@@ -132,20 +132,21 @@ def test_without_egl_one_line_names_mujoco_gl(tmp_path, env):
 
 @pytest.mark.egl
 @pytest.mark.skipif(bool(_GL), reason=f"no offscreen OpenGL: {_GL}")
-def test_cli_renders_20_s_run_with_requested_frames_size_and_duration(tmp_path):
-    """Issue 5 done-criterion: a 20 s run renders to a playable MP4 of the requested frame count, size, duration."""
+def test_cli_renders_a_run_with_requested_frames_size_and_duration(tmp_path):
+    """`ballbeam render` simulates and writes a playable MP4 of the requested frame count, size, frame rate and
+    duration (a 3 s run: the 20 s of issue 5's done-criterion is the render of the test below)."""
     from ballbeam.tools.cli import main
 
     out = tmp_path / "run.mp4"
-    fps, size = 2.0, (160, 120)          # a frame costs ~30 ms whatever its size: few and small
-    assert main(["render", "--duration", "20", "--save", str(out), "--size", "160x120", "--fps", "2", "--no-progress"]) == 0
+    fps, size = 5.0, (160, 120)          # a frame costs ~30 ms whatever its size: few and small
+    assert main(["render", "--duration", "3", "--save", str(out), "--size", "160x120", "--fps", "5", "--no-progress"]) == 0
     meta, frames = _decode(out)
     assert meta["codec"] == "h264" and meta["pix_fmt"].startswith("yuv420p")
     assert tuple(meta["size"]) == size
-    assert frames.shape == (40, 120, 160, 3)               # 20 s x 2 fps
+    assert frames.shape == (15, 120, 160, 3)               # 3 s x 5 fps
     assert meta["fps"] == pytest.approx(fps)
-    assert meta["duration"] == pytest.approx(20.0, abs=0.5 / fps)
-    assert frames.shape[0] / meta["fps"] == pytest.approx(20.0)
+    assert meta["duration"] == pytest.approx(3.0, abs=0.5 / fps)
+    assert frames.shape[0] / meta["fps"] == pytest.approx(3.0)
     assert frames.std() > 10                                 # a picture, not a blank frame
     assert not list(tmp_path.glob("*.partial.*"))
 
@@ -153,14 +154,19 @@ def test_cli_renders_20_s_run_with_requested_frames_size_and_duration(tmp_path):
 @pytest.mark.egl
 @pytest.mark.skipif(bool(_GL), reason=f"no offscreen OpenGL: {_GL}")
 def test_consecutive_frames_differ_where_the_ball_moves(tmp_path, ideal_run, scene_model):
-    # 2 fps: 14 pairs of frames with the ball rolling, 12 with the rig still (the ball creeps until 13 s)
+    """Issue 5's done-criterion, a 20 s run rendered to a playable MP4 of the requested frame count, size and
+    duration; and its frames show the motion: 2 fps, 14 pairs of frames with the ball rolling, 12 with the rig
+    still (the ball creeps until 13 s)."""
     fps = 2.0
     tr = R.Trajectory.from_run(ideal_run)
     res = R.render_video(tr, tmp_path / "run.mp4", model=scene_model, size=(160, 120), fps=fps, readout=False,
                          progress=False)
     assert res.frames == 40 and res.duration_s == pytest.approx(20.0)
-    _, frames = _decode(res.path)
+    meta, frames = _decode(res.path)
+    assert meta["codec"] == "h264" and meta["pix_fmt"].startswith("yuv420p") and tuple(meta["size"]) == (160, 120)
+    assert meta["fps"] == pytest.approx(fps) and meta["duration"] == pytest.approx(20.0, abs=0.5 / fps)
     assert frames.shape == (40, 120, 160, 3)
+    assert not list(tmp_path.glob("*.partial.*"))
     s = tr.at(R.frame_times(tr.duration_s, fps))
     dx = np.abs(np.diff(s["x"]))
     dth = np.abs(np.diff(s["theta"]))
@@ -325,12 +331,12 @@ def test_cli_renders_a_rig_log(tmp_path):
     write_log(tmp_path / "rig.csv", {"t": t, "reference": np.full_like(t, 0.1), "u": np.zeros_like(t),
                                      "x": -0.25 + 0.25 * t, "theta": np.zeros_like(t)}, {"source": "rig"})
     out = tmp_path / "rig.mp4"
-    assert main(["render", "--log", str(tmp_path / "rig.csv"), "--save", str(out), "--size", "96x64", "--fps", "10",
+    assert main(["render", "--log", str(tmp_path / "rig.csv"), "--save", str(out), "--size", "96x64", "--fps", "5",
                  "--camera", "top", "--no-progress", "--no-readout"]) == 0
     _, frames = _decode(out)
-    assert frames.shape == (20, 64, 96, 3)
+    assert frames.shape == (10, 64, 96, 3)
     # the ball rolls 0.25 m/s: every pair of frames differs
-    d = np.abs(np.diff(frames.astype(np.int16), axis=0)).reshape(19, -1).max(axis=1)
+    d = np.abs(np.diff(frames.astype(np.int16), axis=0)).reshape(9, -1).max(axis=1)
     assert (d > 30).all()
 
 
@@ -363,26 +369,36 @@ def _best_shift(left: np.ndarray, right: np.ndarray, max_shift: int) -> tuple[in
     return min(err, key=err.get), err
 
 
+STEREO_SIZE = (640, 240)
+
+
+@pytest.fixture(scope="module")
+def stereo_views(scene_model):
+    """{(camera, eye distance m): the frame} of a side-by-side stereo render of the rig (ball at 0.1 m, beam at
+    0.02 rad), the eyes STEREO_IPD_M and 0.1 mm apart: one renderer per distance draws both cameras (a render
+    context costs ~0.5 s; the MP4 a stereo render writes is the CLI test's below)."""
+    p = {"t": 0.0, "x": 0.1, "theta": 0.02, "reference": 0.2, "u": 0.0}
+    out = {}
+    for ipd in (R.STEREO_IPD_M, 1e-4):
+        with R.OffscreenRenderer(scene_model, *STEREO_SIZE, readout=False, stereo_ipd_m=ipd) as r:
+            for cam in ("front", "three_quarter"):
+                out[cam, ipd] = r.render([p], cam).astype(float)
+    return out
+
+
 @pytest.mark.egl
 @pytest.mark.skipif(bool(_GL), reason=f"no offscreen OpenGL: {_GL}")
 @pytest.mark.parametrize("camera", ["front", "three_quarter"])
-def test_stereo_halves_are_two_views_apart_by_the_parallax_of_the_eyes(tmp_path, scene_model, camera):
-    """A stereo render decodes to two views side by side: each a picture, differing by the parallax of
-    eyes STEREO_IPD_M apart (the left eye sees the rig further right, by f ipd / depth pixels), and
+def test_stereo_halves_are_two_views_apart_by_the_parallax_of_the_eyes(scene_model, stereo_views, camera):
+    """A stereo frame is two views side by side: each a picture, differing by the parallax of eyes
+    STEREO_IPD_M apart (the left eye sees the rig further right, by f ipd / depth pixels), and
     near-identical after that shift; with the eyes together the halves are the same."""
     import mujoco
 
     from ballbeam.models import model as mm
 
-    tr = R.Trajectory(t=[0.0, 1.0], x=0.1, theta=0.02, reference=0.2, u=0.0)
-    w, h = 640, 240
-    res = R.render_video(tr, tmp_path / "run_LR.mp4", model=scene_model, camera=camera, size=(w, h), fps=2.0,
-                         readout=False, progress=False, stereo_ipd_m=R.STEREO_IPD_M)
-    meta, frames = _decode(res.path)
-    assert tuple(meta["size"]) == (w, h) and frames.shape[0] == 4
-    assert _st3d_stereo_mode(res.path) == 2                          # left-right, Spherical Video V2
-    assert not list(tmp_path.glob("*.partial.*"))
-    f = frames[0].astype(float)
+    w, h = STEREO_SIZE
+    f = stereo_views[camera, R.STEREO_IPD_M]
     left, right = f[:, : w // 2], f[:, w // 2:]
     assert left.std() > 10 and right.std() > 10                      # each half is a picture
     shift, err = _best_shift(left, right, 40)
@@ -398,10 +414,8 @@ def test_stereo_halves_are_two_views_apart_by_the_parallax_of_the_eyes(tmp_path,
     f_px = (h / 2) / np.tan(np.radians(scene_model.cam_fovy[cid]) / 2)
     expected = f_px * R.STEREO_IPD_M / depth
     assert shift == pytest.approx(expected, abs=2.5), (shift, expected, depth)   # 1.4-1.7 px low measured
-    # eyes 0.1 mm apart: the halves are the same picture (x264's noise aside)
-    g = R.render_frames([tr], scene_model, camera=camera, size=(w, h), fps=2.0, readout=False, stereo_ipd_m=1e-4)
-    mono = next(g).astype(float)
-    g.close()
+    # eyes 0.1 mm apart: the halves are the same picture
+    mono = stereo_views[camera, 1e-4]
     assert np.abs(mono[:, : w // 2] - mono[:, w // 2:]).mean() < 0.05 * err[0]
 
 
