@@ -27,12 +27,14 @@ def _volts(*v):
 
 @pytest.mark.egl
 @pytest.mark.parametrize("env_id, kw", [(bg.ENV_ID, {}), (bg.ENV_ID, {"spec": "bb01"}),
-                                        (bg.RIG_ENV_ID, {"board": "virtual", "level_s": 0.3, "ramp_s": 0.2})])
+                                        (bg.RIG_ENV_ID, {"board": "virtual", "level_s": 0.2, "ramp_s": 0.1,
+                                                          "settle_hold_s": 0.1})])
 def test_check_env_passes_with_no_flag(env_id, kw):
     """Gymnasium's own checker, as a user runs it, on the twin (both rigs) and the rig env: every check, the
     render of each declared mode included (rgb_array by EGL; "human" is declared only where a display can be
     opened), and no warning at all (the float32 action space normalised to [-1, 1] draws none). The rig env
-    levels for 0.3 s at each of the checker's 13 resets, not 1.5 s (0.9 s of periods a reset, not 2.1 s)."""
+    levels 0.2 s and settles over 0.1 s windows at each of the checker's 13 resets, not 1.5 s and 0.3 s
+    (0.4 s of periods a reset, not 2.1 s)."""
     import warnings
 
     from gymnasium.utils.env_checker import check_env
