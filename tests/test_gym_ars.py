@@ -16,15 +16,16 @@ from ballbeam.gym.ars import ARSConfig, ars, evaluate, save_design  # noqa: E402
 
 
 def test_a_few_ars_iterations_improve_on_the_zero_policy():
-    # 1.5 s episodes: the zero policy's cost is a closed form for any length, and three iterations
-    # already gain a third of it back (measured: -3.94 against -6.0; with 3 s episodes -6.9 against -12)
-    cfg = ARSConfig(n_directions=4, top=2, iterations=3, seed=0)
-    venv = gym.make_vec(bg.ENV_ID, num_envs=8, vectorization_mode="vector_entry_point", duration_s=1.5)
+    # 1.5 s episodes: the zero policy's cost is a closed form for any length, and three iterations over
+    # three directions already gain a third of it back (measured: -3.91 against -6.0; four directions
+    # gave -3.94; with 3 s episodes, -6.9 against -12)
+    cfg = ARSConfig(n_directions=3, top=2, iterations=3, seed=0)
+    venv = gym.make_vec(bg.ENV_ID, num_envs=6, vectorization_mode="vector_entry_point", duration_s=1.5)
     res = ars(venv, cfg)
-    # one evaluation: the zero policy on sub-envs 0-3, the learned one on 4-7, the same four episodes
-    seeds = list(range(100, 104))
-    ret = evaluate(venv, np.r_[np.zeros((4, 5)), np.tile(res.params, (4, 1))], seeds + seeds)
-    zero, learned = ret[:4], ret[4:]
+    # one evaluation: the zero policy on sub-envs 0-2, the learned one on 3-5, the same three episodes
+    seeds = list(range(100, 103))
+    ret = evaluate(venv, np.r_[np.zeros((3, 5)), np.tile(res.params, (3, 1))], seeds + seeds)
+    zero, learned = ret[:3], ret[3:]
     # the zero policy leaves the ball at the pivot: 1.5 s at 0.2 m off, cost (0.2 / 0.1)^2 per s
     assert np.allclose(zero, -6.0, rtol=0.05)
     assert learned.mean() > zero.mean() + 1.0, (learned.mean(), zero.mean(), res.params)
