@@ -297,15 +297,15 @@ def test_cli_chain_and_scenario_flags_act_on_the_lever_twin(capsys):
     """The lever-arm twin takes the thesis rig's scenario and chain flags (one chain, one step)."""
     import json
     from ballbeam.tools.cli import main
-    base = ["simulate", "--spec", "bb01", "--duration", "2", "--reference", "0.0", "--json"]   # the push at 1 s
-    assert main(base) == 0
+    base = ["simulate", "--spec", "bb01", "--reference", "0.0", "--json"]
+    assert main([*base, "--duration", "2"]) == 0                      # the push at 1 s
     still = json.loads(capsys.readouterr().out)
-    assert main([*base, "--push", "1,0.05,0.05"]) == 0
+    assert main([*base, "--duration", "2", "--push", "1,0.05,0.05"]) == 0
     pushed = json.loads(capsys.readouterr().out)
     assert pushed["rms_error_m"] > 2 * still["rms_error_m"]          # measured: 7.1 mm against 0.16 mm
     for extra in (["--delay", "0.001"], ["--no-friction"], ["--ideal"], ["--no-noise", "--no-adc"]):
-        assert main([*base, *extra]) == 0
-        assert json.loads(capsys.readouterr().out)["rms_error_m"] < 1e-3      # measured: 0.16 to 0.23 mm
+        assert main([*base, "--duration", "1", *extra]) == 0
+        assert json.loads(capsys.readouterr().out)["rms_error_m"] < 5e-4      # measured: 0.11 to 0.13 mm
 
 
 def _gl_problem():

@@ -209,11 +209,11 @@ def test_soft_tilt_limit_holds_on_the_twin(tmp_path, capsys):
 
     f = tmp_path / "tilt3.json"
     f.write_text(json.dumps({"structure": "mpc", "theta_limit_rad": math.radians(3.0)}))
-    # 5 s: the tilt peaks in the first second; the limited run settles at 2.95 s and holds to the end
-    args = ["simulate", "--reference", "0.3", "--x0", "-0.3", "--duration", "5", "--json", "--controller"]
-    assert main([*args, "mpc"]) == 0
+    # the tilt peaks in the first second: 2 s of the free MPC; the limited one settles at 2.95 s and holds to 5 s
+    args = ["simulate", "--reference", "0.3", "--x0", "-0.3", "--json", "--controller"]
+    assert main([*args, "mpc", "--duration", "2"]) == 0
     free = json.loads(capsys.readouterr().out)
-    assert main([*args, str(f)]) == 0
+    assert main([*args, str(f), "--duration", "5"]) == 0
     lim = json.loads(capsys.readouterr().out)
     assert max(abs(free["tilt_min_deg"]), free["tilt_max_deg"]) > 2.5 * 3.0     # unconstrained: 9.6 deg
     assert max(abs(lim["tilt_min_deg"]), lim["tilt_max_deg"]) <= 3.0 * 1.03    # measured: 3.07 deg

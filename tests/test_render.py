@@ -134,19 +134,19 @@ def test_without_egl_one_line_names_mujoco_gl(tmp_path, env):
 @pytest.mark.skipif(bool(_GL), reason=f"no offscreen OpenGL: {_GL}")
 def test_cli_renders_a_run_with_requested_frames_size_and_duration(tmp_path):
     """`ballbeam render` simulates and writes a playable MP4 of the requested frame count, size, frame rate and
-    duration (a 3 s run: the 20 s of issue 5's done-criterion is the render of the test below)."""
+    duration (a 2 s run: the 20 s of issue 5's done-criterion is the render of the test below)."""
     from ballbeam.tools.cli import main
 
     out = tmp_path / "run.mp4"
     fps, size = 5.0, (160, 120)          # a frame costs ~30 ms whatever its size: few and small
-    assert main(["render", "--duration", "3", "--save", str(out), "--size", "160x120", "--fps", "5", "--no-progress"]) == 0
+    assert main(["render", "--duration", "2", "--save", str(out), "--size", "160x120", "--fps", "5", "--no-progress"]) == 0
     meta, frames = _decode(out)
     assert meta["codec"] == "h264" and meta["pix_fmt"].startswith("yuv420p")
     assert tuple(meta["size"]) == size
-    assert frames.shape == (15, 120, 160, 3)               # 3 s x 5 fps
+    assert frames.shape == (10, 120, 160, 3)               # 2 s x 5 fps
     assert meta["fps"] == pytest.approx(fps)
-    assert meta["duration"] == pytest.approx(3.0, abs=0.5 / fps)
-    assert frames.shape[0] / meta["fps"] == pytest.approx(3.0)
+    assert meta["duration"] == pytest.approx(2.0, abs=0.5 / fps)
+    assert frames.shape[0] / meta["fps"] == pytest.approx(2.0)
     assert frames.std() > 10                                 # a picture, not a blank frame
     assert not list(tmp_path.glob("*.partial.*"))
 
@@ -256,16 +256,18 @@ def test_no_helper_geometry_is_in_the_scene(spec):
 
 @pytest.mark.egl
 @pytest.mark.skipif(bool(_GL), reason=f"no offscreen OpenGL: {_GL}")
-def test_every_camera_draws_only_the_rig_and_the_whole_beam(spec):
+def test_every_camera_draws_only_the_rig_and_the_whole_beam(scene_model):
     """Every pixel of a frame from every camera is a geom of the rig or its scene (no tendon line, no
     site), and the beam is not cut off, in a whole frame or in either half of a two-run frame (no beam
     pixel on a panel's left or right edge). The check can fail: with the tendon's group shown, its line
     beyond the beam's end is found."""
     import mujoco
 
-    from ballbeam.models.model import indices, load_model
+    import copy
 
-    m = load_model(spec, scene=True)
+    from ballbeam.models.model import indices
+
+    m = copy.deepcopy(scene_model)                   # its tendon's group is changed below
     beam_geoms = set(np.flatnonzero(m.geom_bodyid == indices(m).beam_body).tolist())
     p = {"t": 0.0, "x": 0.0, "theta": 0.02, "reference": 0.1, "u": 0.0}
     W, H = 320, 180
