@@ -171,18 +171,45 @@ def test_closed_loop_stepper_is_simulate(spec):
     assert np.array_equal(out[:, 0], run.data["x_true"]) and np.array_equal(out[:, 2], run.data["u"])
 
 
-def test_live_streamer_rrd(spec, tmp_path):
-    """The live streamer logs the rig and the shadow twin, decimated, from a separate process."""
+LIVE_SAMPLES, LIVE_RATE_HZ = 2000, 100.0
+
+
+@pytest.fixture(scope="module")
+def live_session(spec, tmp_path_factory):
+    """One live-streamer session for the two tests below (a process start is seconds of imports): a shadow
+    twin saved to an .rrd, the process given every CPU this one may use while this one is held to the first
+    of them as it starts the stream, so that the stream's own affinity (all of them) is seen to be set, not
+    inherited; and the stream is not starved on one busy CPU (it runs at idle priority). Returns (the CPUs
+    given or None, {thread id: (affinity, scheduler)} read while it ran, its statistics, the .rrd)."""
     from ballbeam.twin.rerun_live import LiveStreamer
 
-    rrd = tmp_path / "live.rrd"
-    n, rate = 2000, 100.0
-    s = LiveStreamer(spec, 1e-3, sink="save", save_path=rrd, twins=("shadow",), rate_Hz=rate)
+    rrd = tmp_path_factory.mktemp("live") / "live.rrd"
+    mine = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    cpus = None if mine is None else set(mine) if len(mine) > 1 else {min(mine)}
+    s = LiveStreamer(spec, 1e-3, sink="save", save_path=rrd, twins=("shadow",), rate_Hz=LIVE_RATE_HZ, cpus=cpus)
     s.push(0.0, 0.0, 0.0, 0.0, 0.0)          # before start: a no-op
+    threads = {}
+    if mine is not None and len(mine) > 1:
+        os.sched_setaffinity(0, {min(mine)})
+    try:
+        s.start()
+    finally:
+        if mine is not None:
+            os.sched_setaffinity(0, mine)
     with s:
+        if cpus is not None:
+            for t in os.listdir(f"/proc/{s._proc.pid}/task"):
+                threads[int(t)] = (os.sched_getaffinity(int(t)), os.sched_getscheduler(int(t)))
+        n = LIVE_SAMPLES
         for k in range(n):
             s.push(k * 1e-3, 0.001 * k / n, 0.0, 0.5, 0.1)
-    st = s.stats
+    return cpus, threads, s.stats, rrd
+
+
+def test_live_streamer_rrd(live_session):
+    """The live streamer logs the rig and the shadow twin, decimated, from a separate process."""
+    _, _, st, rrd = live_session
+    n, rate = LIVE_SAMPLES, LIVE_RATE_HZ
     assert st["pushed"] == n and st["dropped"] == 0 and st["twin_steps"] == n
     assert st["rms"]["u"] == 0.0 and st["rms"]["x"] > 0        # the shadow twin is fed the rig's voltage
     every = int(round(1.0 / (rate * 1e-3)))
@@ -252,18 +279,15 @@ def test_live_resynced_shadow_measures_model_error_not_drift(spec, long_log, tmp
 
 
 @pytest.mark.skipif(not hasattr(os, "sched_getaffinity"), reason="CPU affinity needs Linux")
-def test_live_streamer_runs_on_the_cpus_given(spec, tmp_path):
-    # the stream's process keeps off the loop's CPU: every thread, those numpy's import started
-    # before the pinning and Rerun's after it
+def test_live_streamer_runs_on_the_cpus_given(live_session, spec, tmp_path):
+    # the stream's process keeps to the CPUs given (the loop's is left out on the rig): every thread,
+    # those numpy's import started before the pinning and Rerun's after it
     from ballbeam.twin.rerun_live import LiveStreamer
 
-    cpu = min(os.sched_getaffinity(0))
-    with LiveStreamer(spec, 1e-3, sink="save", save_path=tmp_path / "c.rrd", twins=(), cpus=[cpu]) as s:
-        pid = s._proc.pid
-        threads = os.listdir(f"/proc/{pid}/task")
-        assert len(threads) > 1 and all(os.sched_getaffinity(int(t)) == {cpu} for t in threads)
-        # and every thread at the lowest priority, so that a busy machine gives the loop the CPU
-        assert all(os.sched_getscheduler(int(t)) == os.SCHED_IDLE for t in threads)
+    cpus, threads, _, _ = live_session
+    assert len(threads) > 1 and all(aff == cpus for aff, _ in threads.values())
+    # and every thread at the lowest priority, so that a busy machine gives the loop the CPU
+    assert all(sched == os.SCHED_IDLE for _, sched in threads.values())
     with pytest.raises(ValueError, match="CPU"):
         LiveStreamer(spec, 1e-3, sink="save", save_path=tmp_path / "d.rrd", cpus=[])
 
