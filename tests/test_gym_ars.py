@@ -15,12 +15,18 @@ from ballbeam.gym import _backend as B  # noqa: E402
 from ballbeam.gym.ars import ARSConfig, ars, evaluate, save_design  # noqa: E402
 
 
-def test_a_few_ars_iterations_improve_on_the_zero_policy():
+def test_a_few_ars_iterations_improve_on_the_zero_policy(tmp_path):
     # 1.5 s episodes: the zero policy's cost is a closed form for any length, and three iterations over
-    # three directions already gain a third of it back (measured: -3.91 against -6.0; four directions
-    # gave -3.94; with 3 s episodes, -6.9 against -12)
+    # three directions already gain a third of it back (measured: -3.91 against -6.0, at the spec's
+    # 0.25 ms physics step as at the 1 ms one used here, the MJCF's own, a quarter of the MuJoCo steps;
+    # four directions gave -3.94; with 3 s episodes, -6.9 against -12)
+    from ballbeam.models.spec import spec_to_toml
+
+    f = tmp_path / "1ms.toml"
+    f.write_text(spec_to_toml({"sampling.physics_dt_s": 1e-3}))
     cfg = ARSConfig(n_directions=3, top=2, iterations=3, seed=0)
-    venv = gym.make_vec(bg.ENV_ID, num_envs=6, vectorization_mode="vector_entry_point", duration_s=1.5)
+    venv = gym.make_vec(bg.ENV_ID, num_envs=6, vectorization_mode="vector_entry_point", duration_s=1.5, spec=str(f))
+    assert venv.unwrapped.physics_dt_s == 1e-3
     res = ars(venv, cfg)
     # one evaluation: the zero policy on sub-envs 0-2, the learned one on 3-5, the same three episodes
     seeds = list(range(100, 103))

@@ -51,14 +51,18 @@ def scene_model(spec):
 
 @pytest.fixture(scope="module")
 def ideal_run(spec):
-    """20 s of the Sec. 4.6 design on the twin with the ideal chain: a clean step, then rest."""
+    """20 s of the Sec. 4.6 design on the twin with the ideal chain: a clean step, then rest. At the MJCF's
+    1 ms physics step, not the plants' 0.25 ms (a quarter of the MuJoCo steps; the video sees the same
+    rolling and still frames)."""
+    from dataclasses import replace
+
     from ballbeam.control.presets import preset
     from ballbeam.control.runtime import make_controller
     from ballbeam.twin.scenario import Scenario
     from ballbeam.twin.sim import IDEAL, simulate
 
     ctrl = make_controller(preset(spec, "4.6"), 1e-3, spec.motor_voltage_limit_V)
-    return simulate(spec, ctrl, Scenario(duration_s=20.0), plant="twin", chain=IDEAL)
+    return simulate(spec, ctrl, Scenario(duration_s=20.0), plant="twin", chain=replace(IDEAL, physics_dt_s=1e-3))
 
 
 # --- no OpenGL needed ------------------------------------------------------------------------
