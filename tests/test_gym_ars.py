@@ -15,15 +15,25 @@ from ballbeam.gym import _backend as B  # noqa: E402
 from ballbeam.gym.ars import ARSConfig, ars, evaluate, save_design  # noqa: E402
 
 
-def test_a_few_ars_iterations_improve_on_the_zero_policy():
-    cfg = ARSConfig(n_directions=4, top=2, iterations=3, seed=0)
-    venv = gym.make_vec(bg.ENV_ID, num_envs=8, vectorization_mode="vector_entry_point", duration_s=3.0)
+def test_a_few_ars_iterations_improve_on_the_zero_policy(tmp_path):
+    # 1.5 s episodes: the zero policy's cost is a closed form for any length, and three iterations over
+    # three directions already gain a third of it back (measured: -3.91 against -6.0, at the spec's
+    # 0.25 ms physics step as at the 1 ms one used here, the MJCF's own, a quarter of the MuJoCo steps;
+    # four directions gave -3.94; with 3 s episodes, -6.9 against -12)
+    from ballbeam.models.spec import spec_to_toml
+
+    f = tmp_path / "1ms.toml"
+    f.write_text(spec_to_toml({"sampling.physics_dt_s": 1e-3}))
+    cfg = ARSConfig(n_directions=3, top=2, iterations=3, seed=0)
+    venv = gym.make_vec(bg.ENV_ID, num_envs=6, vectorization_mode="vector_entry_point", duration_s=1.5, spec=str(f))
+    assert venv.unwrapped.physics_dt_s == 1e-3
     res = ars(venv, cfg)
-    seeds = list(range(100, 108))
-    zero = evaluate(venv, np.zeros((8, 5)), seeds)
-    learned = evaluate(venv, np.tile(res.params, (8, 1)), seeds)
-    # the zero policy leaves the ball at the pivot: 3 s at 0.2 m off, cost (0.2 / 0.1)^2 per s
-    assert np.allclose(zero, -12.0, rtol=0.05)
+    # one evaluation: the zero policy on sub-envs 0-2, the learned one on 3-5, the same three episodes
+    seeds = list(range(100, 103))
+    ret = evaluate(venv, np.r_[np.zeros((3, 5)), np.tile(res.params, (3, 1))], seeds + seeds)
+    zero, learned = ret[:3], ret[3:]
+    # the zero policy leaves the ball at the pivot: 1.5 s at 0.2 m off, cost (0.2 / 0.1)^2 per s
+    assert np.allclose(zero, -6.0, rtol=0.05)
     assert learned.mean() > zero.mean() + 1.0, (learned.mean(), zero.mean(), res.params)
     venv.close()
 
