@@ -185,14 +185,6 @@ def _worker_main() -> None:
         signal.signal(signal.SIGINT, signal.SIG_IGN)      # Ctrl-C is the loop's business
     except (ValueError, OSError):
         pass
-    _lower_priority()                                     # before Rerun starts its threads: they inherit it
-    cpus = os.environ.get("BALLBEAM_STREAM_CPUS")
-    if cpus:                                              # off the pinned loop's core (threads inherit it)
-        try:
-            for tid in _threads():
-                os.sched_setaffinity(tid, {int(c) for c in cpus.split(",")})
-        except (AttributeError, OSError, ValueError):
-            pass
     ppid = os.getppid()
     try:
         shm_name, config = pickle.load(sys.stdin.buffer)
@@ -208,6 +200,18 @@ def _worker_main() -> None:
     except Exception as exc:  # noqa: BLE001 - reported to the parent as one line
         conn.send({"error": f"{type(exc).__name__}: {exc}"})
         return
+    # The set-up above ran at normal priority: the loop has not started (the parent waits for the
+    # message below), and at idle priority the imports and the twins' models starved behind any busy
+    # process (the start timed out on a loaded host). Now every thread, Rerun's included, yields the
+    # CPU to the loop and keeps off its core; threads started later inherit both.
+    _lower_priority()
+    cpus = os.environ.get("BALLBEAM_STREAM_CPUS")
+    if cpus:
+        try:
+            cpu_set = {int(c) for c in cpus.split(",")}
+            _each_thread(lambda tid: os.sched_setaffinity(tid, cpu_set))
+        except (AttributeError, OSError, ValueError):
+            pass
     conn.send({"url": worker.url, "pid": os.getpid()})
     t_ready = os.times()
     cpu_ready = t_ready.user + t_ready.system
@@ -290,6 +294,18 @@ def _threads() -> list[int]:
         return [0]
 
 
+def _each_thread(fn) -> None:
+    """``fn(tid)`` for every thread of this process, again for any a thread started meanwhile."""
+    done: set[int] = set()
+    for _ in range(5):
+        new = [t for t in _threads() if t not in done]
+        if not new:
+            return
+        for tid in new:
+            fn(tid)
+        done.update(new)
+
+
 def _lower_priority() -> None:
     """The streaming process yields the CPU to the loop: Linux's SCHED_IDLE (it runs only on a CPU
     nothing else wants), else nice 19 on POSIX, the IDLE priority class on Windows."""
@@ -303,8 +319,7 @@ def _lower_priority() -> None:
             return
         if hasattr(os, "SCHED_IDLE"):
             try:
-                for tid in _threads():     # the ones numpy's import started too; later ones inherit it
-                    os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
+                _each_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0)))
                 return
             except OSError:
                 pass
