@@ -4,7 +4,7 @@ parses (the verb and every option exist, every choice is valid), writes only und
 earlier example writes (the pages in reading order: the README, then the docs it links, in the order
 it links them); every docs page is linked from the README.
 
-Nothing is run here: the commands go through the real parser (``ballbeam.tools.cli.build_parser``).
+Nothing is run here: the commands go through the real parser (main's, ``ballbeam.tools.cli._parser``).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from pathlib import Path, PurePosixPath
 
 import pytest
 
-from ballbeam.tools.cli import _join_negative_values, build_parser
+from ballbeam.tools.cli import _join_negative_values, _parser
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
@@ -63,7 +63,7 @@ def _parse(cmd: str):
     err = io.StringIO()
     with contextlib.redirect_stderr(err):
         try:
-            return build_parser().parse_args(argv)
+            return _parser().parse_args(argv)        # main's own parser, built once
         except SystemExit:
             pytest.fail(f"README command does not parse: {cmd}\n{err.getvalue().strip()}")
 
