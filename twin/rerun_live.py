@@ -28,8 +28,9 @@ class LiveStreamer:
     The loop calls :meth:`push` once per sample: it writes five floats and the time into a
     shared-memory ring and bumps a counter - no allocation, no lock, no system call, never
     blocks (about a microsecond). A separate *process* (so the loop's interpreter lock is never
-    contended), at the lowest scheduling priority (SCHED_IDLE on Linux: on a busy machine the
-    loop wins the CPU), reads the ring every ``poll_s``, steps the twin(s) with every sample,
+    contended), at the lowest scheduling priority once it has started (SCHED_IDLE on Linux: on a
+    busy machine the loop wins the CPU; :meth:`start`, before the loop runs, at the normal one),
+    reads the ring every ``poll_s``, steps the twin(s) with every sample,
     decimates to ``rate_Hz`` and logs to Rerun. It steps the twins only in the loop's idle
     time, from a push for 60 % of a period: MuJoCo running on the other core while the loop
     computes slowed the virtual rig's computation (its p99 by 20-40 % on the development VM),

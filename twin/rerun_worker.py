@@ -185,7 +185,6 @@ def _worker_main() -> None:
         signal.signal(signal.SIGINT, signal.SIG_IGN)      # Ctrl-C is the loop's business
     except (ValueError, OSError):
         pass
-    _lower_priority()                                     # before Rerun starts its threads: they inherit it
     cpus = os.environ.get("BALLBEAM_STREAM_CPUS")
     if cpus:                                              # off the pinned loop's core (threads inherit it)
         try:
@@ -208,6 +207,10 @@ def _worker_main() -> None:
     except Exception as exc:  # noqa: BLE001 - reported to the parent as one line
         conn.send({"error": f"{type(exc).__name__}: {exc}"})
         return
+    # the start (imports, the twins' models, the scene) at the normal priority: the loop waits for it and
+    # does not run yet, and at idle priority a busy machine held it for a minute and more; every thread
+    # there is now, Rerun's included, at idle priority before the loop is told to go (later ones inherit it)
+    _lower_priority()
     conn.send({"url": worker.url, "pid": os.getpid()})
     t_ready = os.times()
     cpu_ready = t_ready.user + t_ready.system
