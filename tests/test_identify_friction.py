@@ -145,9 +145,11 @@ def test_cli_json_names_the_coulomb_levels_and_write_spec_writes_motor_friction(
     from ballbeam.models.spec import load_spec
     law = FrictionLaw.from_spec(load_spec(ov))
     assert law.coulomb_positive_N_m == pytest.approx(out["parameters"]["coulomb_positive_N_m"])
-    # without --friction the grey box writes the 4-state damping, as before
+    # without --friction the grey box writes the 4-state damping, as before (K/R held as above: with it free, J_bm,
+    # b and K/R of a linear model of this friction log scale together, to a negative J_bm on some slices)
     ov2 = tmp_path / "ov2" / "spec.toml"
-    assert main(["identify", str(log), "--chain", "spec", "--json", "--write-spec", "--out", str(ov2.parent)]) == 0
+    assert main(["identify", str(log), "--chain", "spec", "--fix", f"K_over_R_N_m_per_V={kr}", "--json", "--write-spec",
+                 "--out", str(ov2.parent)]) == 0
     capsys.readouterr()
     t2 = tomllib.loads(ov2.read_text())
     assert "damping_N_m_s_per_rad" in t2["motor"] and "motor_friction" not in t2

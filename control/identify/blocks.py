@@ -265,7 +265,7 @@ class _BlockProblem:
             return (bad, tf, np.zeros(3)) if return_parts else bad
         res = r[s:]
         coef = _lsq_rows(basis[:, s:], res)
-        res = res - coef @ basis[:, s:]
+        res = res - np.einsum("i,ij->j", coef, basis[:, s:])
         if return_parts:
             return res, tf, coef
         return res / self.scale
@@ -290,7 +290,7 @@ class _BlockProblem:
         if not (np.isfinite(forced).all() and np.abs(basis).max() <= 1e150):
             return np.full(len(self.y), np.nan)     # the block's free run diverges: no fit to report
         coef = _lsq_rows(basis, self.y - forced)
-        return forced + coef @ basis
+        return forced + np.einsum("i,ij->j", coef, basis)
 
     def _free_basis(self, c: np.ndarray, num_1: np.ndarray) -> np.ndarray:
         """(3, N): the block's free response to its two initial conditions (the impulse response of ``1/c``, and
@@ -306,17 +306,16 @@ class _BlockProblem:
 
 def _lsq_rows(G: np.ndarray, r: np.ndarray) -> np.ndarray:
     """Least squares ``min |r - coef @ G|`` for a few rows ``G`` (k, N), by the normal equations scaled to a unit
-    diagonal; the Gram matrix by dot products of the rows (one pass each: BLAS's syrk of a (k, N) took 5x longer)."""
+    diagonal (their scale from the Gram matrix's diagonal: no scaled copy of G). The products by einsum, numpy's
+    own loops, as in :meth:`_BlockProblem.residual`: BLAS runs products of rows this long on threads, which then
+    spin between the fit's many calls and take a core from the other processes (measured: twice the CPU time
+    with two threads, up to 10x on a loaded machine)."""
     if not (np.isfinite(G).all() and np.isfinite(r).all()):
         raise np.linalg.LinAlgError("least squares on non-finite values")
-    k = len(G)
-    gram = np.empty((k, k))
-    for i in range(k):
-        for j in range(i, k):
-            gram[i, j] = gram[j, i] = G[i] @ G[j]
+    gram = np.einsum("ij,kj->ik", G, G)
     sc = np.sqrt(np.diag(gram))
     sc[sc == 0] = 1.0
-    coef = np.linalg.lstsq(gram / np.outer(sc, sc), (G @ r) / sc, rcond=1e-12)[0]
+    coef = np.linalg.lstsq(gram / np.outer(sc, sc), np.einsum("ij,j->i", G, r) / sc, rcond=1e-12)[0]
     return coef / sc
 
 
