@@ -7,8 +7,17 @@ fixture likewise: every test that uses one is put in its module's group here (a 
 twin's log, an identification), unless it has a group of its own.
 """
 
-import control
-import pytest
+import os
+
+# One BLAS thread a process: xdist already runs a worker on every core, and OpenBLAS's helper threads
+# spin between the many small products of the fits and the controllers (with two a worker the
+# identification tests took twice the CPU). Set before numpy is first imported here (python-control
+# imports it); the tests' child processes inherit it. Results are the same either way (checked).
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import control  # noqa: E402
+import pytest  # noqa: E402
 
 # The repository's control/ folder must never shadow python-control.
 assert hasattr(control, "StateSpace"), f"'import control' resolved to {control.__file__}, not python-control"
